@@ -22,6 +22,7 @@ app = typer.Typer(
 
 COMMAND_MODULES = (
     "spikeosc.commands.reach",
+    "spikeosc.commands.factor",
 )
 
 

@@ -1,0 +1,83 @@
+"""`spikeosc factor`: derive a robot's task-force law and show its split into neuron pools."""
+
+from __future__ import annotations
+
+import json as jsonlib
+import time
+from pathlib import Path
+
+import sympy as sp
+import typer
+from rich.console import Console
+from rich.table import Table
+from sympy.printing.str import StrPrinter
+
+from spikeosc.cli import UserError, app
+from spikeosc.commands.common import load_robot
+
+
+class _Short(StrPrinter):
+    """Floats at 4 significant digits, as in the paper's Table I."""
+
+    def _print_Float(self, expr):
+        return f"{float(expr):.4g}"
+
+
+def short(expr: sp.Expr) -> str:
+    return _Short().doprint(expr)
+
+
+def pools_table(fz, n_mesh: int) -> Table:
+    table = Table(title=f"{fz.robot}: Gamma = J^T f + Gamma_g in neuron pools (max dim {fz.max_dim})")
+    table.add_column("pool", justify="right")
+    table.add_column("domain")
+    for out in fz.outputs:
+        table.add_column(out)
+    table.add_column("mesh", justify="right")
+    for i, p in enumerate(fz.pools):
+        cells = [short(p.functions[o]) if o in p.functions else "0" for o in fz.outputs]
+        table.add_row(str(i), "{" + ", ".join(p.domain) + "}", *cells, str(p.mesh_size(n_mesh)))
+    return table
+
+
+@app.command()
+def factor(
+    robot: str = typer.Option(None, help="built-in robot (default neurobot)"),
+    model: Path = typer.Option(None, help="an MJCF file instead of a built-in robot"),
+    site: str = typer.Option(None, help="end-effector site name in the model"),
+    max_dim: int = typer.Option(3, "--max-dim", help="largest number of inputs one pool may represent"),
+    joint_range: float = typer.Option(30.0, "--joint-range", help="each q ranges over +-DEG degrees"),
+    force_range: float = typer.Option(5.5, "--force-range", help="each f ranges over +-N newtons"),
+    json: bool = typer.Option(False, "--json", help="print the factorization as JSON"),
+) -> None:
+    """Split the control law into sub-functions over low-dimensional pools (paper, Table I)."""
+    from spikeosc.factor import FactorizationError, factor_robot
+
+    if max_dim < 1:
+        raise UserError(f"--max-dim must be at least 1, got {max_dim}")
+    if not joint_range > 0 or not force_range > 0:
+        raise UserError(
+            f"--joint-range and --force-range must be positive, got {joint_range} and {force_range}"
+        )
+    rm = load_robot(robot, model, site)
+    n_mesh = 10
+    t0 = time.perf_counter()
+    try:
+        fz = factor_robot(rm, max_dim=max_dim, joint_range_deg=joint_range,
+                          force_range=force_range, n_mesh=n_mesh)
+    except FactorizationError as exc:
+        raise UserError(str(exc)) from None
+    elapsed = time.perf_counter() - t0
+    if json:
+        typer.echo(jsonlib.dumps(fz.to_json(n_mesh)))
+        return
+    # Wide enough that each pool stays on one line when piped into a file.
+    console = Console()
+    if not console.is_terminal:
+        console = Console(width=200)
+    console.print(pools_table(fz, n_mesh))
+    console.print(
+        f"{len(fz.pools)} pools, {fz.mesh_samples(n_mesh)} mesh samples (n = {n_mesh} per input) "
+        f"vs {fz.unfactored_mesh_samples(n_mesh)} for one pool over all {len(fz.inputs)} inputs; "
+        f"derived and factorized in {elapsed:.2f} s"
+    )
