@@ -99,8 +99,8 @@ class RobotModel:
         try:
             model = mujoco.MjModel.from_xml_path(str(path))
         except Exception as exc:  # mujoco raises ValueError with a multi-line message
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ModelError(f"cannot parse model file {str(path)!r}: {first}") from None
+            detail = " ".join(str(exc).split())[:240] or type(exc).__name__
+            raise ModelError(f"cannot parse model file {str(path)!r}: {detail}") from None
         if site is None:
             if model.nsite == 0:
                 raise ModelError(f"model file {str(path)!r} has no site to use as end effector")
@@ -194,3 +194,21 @@ class RobotModel:
             mujoco.mj_fullM(self.model, d, full)
             out[b] = self.Ainv.T @ full @ self.Ainv
         return out[0] if single else out
+
+    def task_terms(self, q_row: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x, J, Gamma_g) at one configuration in one pass: the host's per-control-step query.
+
+        Cheaper than calling fk, jacobian and gravity separately: one kinematics pass, and the
+        gravity torque from recursive Newton-Euler at zero velocity (no full mj_forward).
+        """
+        m, d = self.model, self._data
+        d.qpos[:] = self.Ainv @ q_row
+        d.qvel[:] = 0.0
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        jacp = np.empty((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, None, self.site_id)
+        bias = np.empty(m.nv)
+        mujoco.mj_rne(m, d, 0, bias)
+        return d.site_xpos[self.site_id].copy(), jacp @ self.Ainv, self.Ainv.T @ bias

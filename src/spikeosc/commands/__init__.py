@@ -1,0 +1,1 @@
+"""Subcommands of the `spikeosc` console script (each module registers its own on cli.app)."""

@@ -1,0 +1,95 @@
+"""Task-space control: the PD law that makes f* (paper eq. 4) and the analytical law (eq. 1-2).
+
+The host computes f* = kp (x_des - x) - kv xdot from measured state; a controller maps (q, f*) to
+joint torques. `AnalyticalController` does it exactly, Gamma = J(q)^T f* + Gamma_g(q); the neural
+controller approximates the same map with spiking pools and has the same call shape.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from spikeosc.robots.model import RobotModel
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Task-space PD gains (N/m, N s/m) and the force domain of the controller (N).
+
+    There is no inertia model (as in the paper), so one set of gains must be stable over every
+    configuration. For Neurobot the task-space inertia Lambda(q) = (J M^-1 J^T)^-1 has eigenvalues
+    from 0.51 kg up to 2.8 kg over 95 % of |q_i| <= 30 deg (4.5 kg only at the folded corner
+    q1 = +30, q2 = -30 deg); `task_inertia_range` computes this. kp = 60 N/m puts the lightest
+    direction at 11 rad/s, far below what a 1 kHz loop with a few ms of filtering and neural
+    latency tolerates; kv = 24 N s/m = 2 sqrt(kp * 2.4 kg) is critical damping for a 2.4 kg
+    direction, so nearly every direction everywhere is overdamped (zeta >= 0.92 up to the 95th
+    percentile, 0.73 at the worst corner): the paper's "marginally overdamped" (IV.B). Higher kp
+    tracks better on the analytical controller but amplifies encoder and spike noise through kv.
+    The force clip of 5.5 N is the neural domain (paper III.B).
+    """
+
+    kp: tuple[float, float, float] = (60.0, 60.0, 60.0)
+    kv: tuple[float, float, float] = (24.0, 24.0, 24.0)
+    force_limit: float = 5.5
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class TaskPD:
+    """f* = kp (x_des - x) - kv xdot, clipped to |f_i| <= force_limit; clips are counted."""
+
+    def __init__(self, gains: Gains):
+        self.gains = gains
+        self.kp = np.asarray(gains.kp, dtype=float)
+        self.kv = np.asarray(gains.kv, dtype=float)
+        self.steps = 0
+        self.clipped_steps = 0
+        self.clipped_components = np.zeros(3, dtype=np.int64)
+
+    def __call__(self, x: np.ndarray, xdot: np.ndarray, x_des: np.ndarray) -> np.ndarray:
+        f = self.kp * (x_des - x) - self.kv * xdot
+        lim = self.gains.force_limit
+        over = np.abs(f) > lim
+        self.steps += f.shape[0] if f.ndim > 1 else 1
+        self.clipped_steps += int(np.count_nonzero(over.any(axis=-1)))
+        self.clipped_components += over.reshape(-1, 3).sum(axis=0)
+        return np.clip(f, -lim, lim)
+
+    @property
+    def clip_fraction(self) -> float:
+        return self.clipped_steps / self.steps if self.steps else 0.0
+
+
+class AnalyticalController:
+    """Gamma = J(q)^T f + Gamma_g(q), exact, from the robot model (paper eq. 1 and 2)."""
+
+    name = "analytical"
+
+    def __init__(self, robot: RobotModel):
+        self.robot = robot
+
+    def __call__(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
+        q = np.atleast_2d(q)
+        f = np.atleast_2d(f)
+        out = np.empty_like(q)
+        for b in range(q.shape[0]):
+            _, J, G = self.robot.task_terms(q[b])
+            out[b] = J.T @ f[b] + G
+        return out
+
+    def reset(self) -> None:
+        pass
+
+
+def task_inertia_range(robot: RobotModel, joint_limit: float, n: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """Smallest and largest eigenvalue of Lambda(q) over random q in |q_i| <= joint_limit (kg)."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-joint_limit, joint_limit, (n, robot.n))
+    M = robot.mass_matrix(q)
+    J = robot.jacobian(q)
+    lam = np.linalg.inv(J @ np.linalg.solve(M, np.swapaxes(J, 1, 2)))
+    eig = np.linalg.eigvalsh(lam)
+    return float(eig.min()), float(eig.max())

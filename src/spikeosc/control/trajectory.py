@@ -1,0 +1,110 @@
+"""Reaching trajectories: consecutive straight-line reaches to random goals, each followed by a hold.
+
+Goals are drawn uniformly over the workspace image of the joint box |q_i| <= goal_limit: q is
+drawn uniformly in the box and accepted with probability |det J(q)| / max |det J| (the change of
+variables from joint to task space), so accepted goals are uniform in the task-space region. A
+goal is also rejected when the straight segment from the previous goal would leave the joint box
+|q_i| <= path_limit (checked by inverse kinematics along the segment), so the whole desired path
+stays inside the neural domain. Each reach interpolates the target linearly from the previous
+goal (the first from the start pose) over `reach_time`, then holds for `hold_time`; the robot
+does not return home between reaches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from spikeosc.robots.model import RobotModel
+
+
+@dataclass(frozen=True)
+class ReachConfig:
+    n_reaches: int = 10
+    reach_time: float = 3.0
+    hold_time: float = 3.0
+    goal_limit_deg: float = 25.0
+    path_limit_deg: float = 28.0
+    start_q: tuple[float, ...] | None = None  # defaults to q = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def ik(robot: RobotModel, x: np.ndarray, q_init: np.ndarray, iters: int = 50, tol: float = 1e-10) -> np.ndarray:
+    """Damped least-squares inverse kinematics for the end-effector site."""
+    q = np.array(q_init, dtype=float)
+    for _ in range(iters):
+        xc, J, _ = robot.task_terms(q)
+        err = x - xc
+        if err @ err < tol**2:
+            break
+        q = q + J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(3), err)
+    return q
+
+
+def _abs_det(robot: RobotModel, q: np.ndarray) -> float:
+    J = robot.jacobian(q)
+    return float(np.sqrt(abs(np.linalg.det(J @ J.T))))
+
+
+@dataclass
+class ReachTrajectory:
+    start: np.ndarray  # (3,)
+    goals: np.ndarray  # (R, 3)
+    reach_time: float
+    hold_time: float
+
+    @property
+    def segment_time(self) -> float:
+        return self.reach_time + self.hold_time
+
+    @property
+    def duration(self) -> float:
+        return self.segment_time * len(self.goals)
+
+    def __call__(self, t: np.ndarray | float) -> np.ndarray:
+        """Desired end-effector position at time(s) t, shape t.shape + (3,)."""
+        t = np.asarray(t, dtype=float)
+        k = np.clip((t // self.segment_time).astype(int), 0, len(self.goals) - 1)
+        tau = t - k * self.segment_time
+        prev = np.where(k[..., None] == 0, self.start, self.goals[np.maximum(k - 1, 0)])
+        s = np.clip(tau / self.reach_time, 0.0, 1.0)[..., None]
+        return prev + s * (self.goals[k] - prev)
+
+    def reach_index(self, t: np.ndarray) -> np.ndarray:
+        return np.clip((np.asarray(t) // self.segment_time).astype(int), 0, len(self.goals) - 1)
+
+
+def make_reach_trajectory(robot: RobotModel, cfg: ReachConfig, rng: np.random.Generator) -> ReachTrajectory:
+    n = robot.n
+    q_start = np.zeros(n) if cfg.start_q is None else np.asarray(cfg.start_q, dtype=float)
+    goal_lim = np.deg2rad(cfg.goal_limit_deg)
+    path_lim = np.deg2rad(cfg.path_limit_deg)
+    # Bound on |det J| over the box for the acceptance test (sampled, with headroom).
+    probe = rng.uniform(-goal_lim, goal_lim, (256, n))
+    det_max = 1.05 * max(_abs_det(robot, q) for q in probe)
+
+    goals, q_prev = [], q_start
+    x_prev = robot.fk(q_start)
+    for _ in range(1000 * cfg.n_reaches):
+        if len(goals) == cfg.n_reaches:
+            break
+        q = rng.uniform(-goal_lim, goal_lim, n)
+        if rng.uniform() * det_max > _abs_det(robot, q):
+            continue
+        x_goal = robot.fk(q)
+        qs, ok = q_prev, True
+        for s in np.linspace(0.0, 1.0, 21)[1:]:
+            qs = ik(robot, x_prev + s * (x_goal - x_prev), qs)
+            if np.any(np.abs(qs) > path_lim):
+                ok = False
+                break
+        if not ok:
+            continue
+        goals.append(x_goal)
+        q_prev, x_prev = q, x_goal
+    if len(goals) < cfg.n_reaches:
+        raise RuntimeError("could not draw reachable goals; widen goal_limit_deg/path_limit_deg")
+    return ReachTrajectory(robot.fk(q_start), np.array(goals), cfg.reach_time, cfg.hold_time)

@@ -1,0 +1,1 @@
+"""Experiments: reaching (and later the sweep and drawing), metrics, figures and outputs."""

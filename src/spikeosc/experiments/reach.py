@@ -1,0 +1,105 @@
+"""The reaching experiment (paper IV): consecutive reaches to random goals, each with a hold."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import spikeosc
+from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
+from spikeosc.control.trajectory import ReachConfig, ReachTrajectory, make_reach_trajectory
+from spikeosc.experiments import figures
+from spikeosc.experiments.io import write_json, write_npz
+from spikeosc.experiments.metrics import reach_metrics
+from spikeosc.robots.model import RobotModel
+from spikeosc.sim.loop import Controller, run_loop
+from spikeosc.sim.plant import Plant, PlantConfig
+
+NON_IDEALITIES = {
+    "damping": "damping_on",
+    "friction": "friction_on",
+    "motor": "motor_nonlinearity_on",
+    "limit": "torque_limit_on",
+    "quantize": "quantize_on",
+}
+
+
+def plant_config(ideal: bool = False, disable: tuple[str, ...] = ()) -> PlantConfig:
+    """The default plant, the ideal one, or the default with some non-idealities switched off."""
+    if ideal:
+        return PlantConfig.ideal()
+    unknown = [d for d in disable if d not in NON_IDEALITIES]
+    if unknown:
+        raise ValueError(f"unknown plant feature(s) {unknown}; expected some of {sorted(NON_IDEALITIES)}")
+    return replace(PlantConfig(), **{NON_IDEALITIES[d]: False for d in disable})
+
+
+@dataclass
+class ReachResult:
+    log: dict[str, np.ndarray]
+    traj: ReachTrajectory
+    metrics: dict
+    params: dict = field(default_factory=dict)
+
+
+def run_reach(
+    robot: RobotModel,
+    controller: Controller,
+    controller_name: str,
+    seed: int,
+    reach: ReachConfig = ReachConfig(),
+    gains: Gains = Gains(),
+    plant: PlantConfig = PlantConfig(),
+    reference: Controller | None = None,
+    on_progress: Callable[[int, int], None] | None = None,
+    extra_params: dict | None = None,
+) -> ReachResult:
+    """Run the reaching task. Goals come from `np.random.default_rng(seed)`; the run is deterministic."""
+    traj = make_reach_trajectory(robot, reach, np.random.default_rng(seed))
+    q_start = np.zeros(robot.n) if reach.start_q is None else np.asarray(reach.start_q, float)
+    p = Plant(robot, plant)
+    pd = TaskPD(gains)
+    t0 = time.perf_counter()
+    log = run_loop(p, controller, pd, traj, traj.duration, q_start, reference=reference, on_progress=on_progress)
+    wall = time.perf_counter() - t0
+    m = reach_metrics(log, traj)
+    m["force_clip_fraction"] = pd.clip_fraction
+    m["force_clip_fraction_per_axis"] = pd.clipped_components / max(pd.steps, 1)
+    m["real_time_factor"] = traj.duration / wall
+    m["wall_time_s"] = wall
+    m["sim_time_s"] = traj.duration
+    m["seed"] = seed
+    m["controller"] = controller_name
+    params = {
+        "robot": robot.name,
+        "model_path": str(robot.path) if robot.path else None,
+        "site": robot.site,
+        "reach": reach.to_dict(),
+        "gains": gains.to_dict(),
+        "plant": plant.to_dict(),
+        "goals_m": traj.goals,
+        "start_m": traj.start,
+        "version": spikeosc.__version__,
+        **(extra_params or {}),
+    }
+    return ReachResult(log, traj, m, params)
+
+
+def analytical(robot: RobotModel) -> AnalyticalController:
+    return AnalyticalController(robot)
+
+
+def write_reach_outputs(result: ReachResult, out: Path, title: str) -> dict[str, list[str]]:
+    """metrics.json, log.npz and the figures; returns the written paths by kind."""
+    out = Path(out)
+    doc = {"metrics": result.metrics, "params": result.params}
+    written = {"metrics": [str(write_json(out / "metrics.json", doc))]}
+    log = result.log
+    written["log"] = [str(write_npz(out / "log.npz", **{k: np.asarray(v) for k, v in log.items()}))]
+    figs = figures.trajectory_figure(log, out, title) + figures.paths_3d_figure(log, out, title)
+    written["figures"] = [str(p) for p in figs]
+    return written

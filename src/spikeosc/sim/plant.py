@@ -1,0 +1,248 @@
+"""The plant: MuJoCo physics plus what a real Neurobot does that an ideal rigid-body model does not.
+
+Signal chain per control period (zero-order hold of the command between control steps):
+
+    tau_cmd --limit--> --motor response--> MuJoCo (viscous damping, direction-dependent Coulomb
+    friction, rotor inertia from the MJCF) --> true q --encoder quantization--> q_meas
+    --filtered finite difference--> qdot_est
+
+Every non-ideality is a field of `PlantConfig`, each switchable; `PlantConfig.ideal()` (or
+`Plant(robot, ideal=True)`) turns them all off for unit tests. The defaults describe an
+EC60-flat-driven desktop arm; the reasoning behind each number is next to it. Torques and
+coordinates are in the controller's q (transmission) coordinates; friction and damping act on the
+motor side, i.e. on q, which is why motor 2's friction sits on the q2 tendon.
+
+Coulomb friction that differs by direction (the paper blames anisotropic friction for its hold
+offsets) is split in two parts: the symmetric mean (F+ + F-)/2 is MuJoCo's frictionloss on the
+joint or tendon, solved as a constraint so that true stiction holds the arm still; the remainder
+is the constant -(F+ - F-)/2 whenever the coordinate moves, applied as a generalized force with a
+smooth onset over `friction_v_scale` (even in velocity, so it cannot chatter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+
+import mujoco
+import numpy as np
+
+from spikeosc.robots.model import RobotModel
+
+
+def _motor_response(tau: np.ndarray, tau_lin: float) -> np.ndarray:
+    """Delivered torque for a commanded torque: linear beyond tau_lin, attenuated below.
+
+    Below tau_lin the delivered fraction follows the cubic h(u) = 2u^2 - u^3 (u = |tau|/tau_lin):
+    zero slope at zero (small commands barely move the rotor: cogging, driver dead band), and value
+    and slope matched at tau_lin so the response is C1 and monotonic.
+    """
+    if tau_lin <= 0:
+        return tau
+    u = np.abs(tau) / tau_lin
+    small = u < 1.0
+    out = tau.copy()
+    us = u[small]
+    out[small] = np.sign(tau[small]) * tau_lin * (2.0 * us**2 - us**3)
+    return out
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Physical parameters of the plant. Units: s, N m, rad, N m s/rad."""
+
+    # MuJoCo step. 0.5 ms resolves the arm's fastest closed-loop mode (tens of rad/s) with margin
+    # and costs a few microseconds per step.
+    physics_dt: float = 0.0005
+    # Period at which torque commands arrive (zero-order hold). The paper's EtherCAT loop ran at
+    # > 500 Hz; 1 kHz is a typical Somanet torque-loop rate.
+    control_period: float = 0.001
+
+    # Viscous damping per coordinate: back-EMF of an EC60 flat through its driver's current loop
+    # is small; bearing and cable losses dominate. 0.01 N m s/rad bleeds 1 % of a 1 rad/s motion
+    # per 0.07 s against the arm's ~0.07 kg m^2.
+    damping_on: bool = True
+    damping: tuple[float, ...] = (0.010, 0.010, 0.010)
+
+    # Coulomb friction by direction of motion (N m): F+ when the coordinate increases, F- when it
+    # decreases. EC60-flat cogging plus bearings is about 20-30 mN m; the transmission (the
+    # forearm's parallelogram bars, the base turntable) adds a few tens of mN m and is anisotropic
+    # because preload and cable routing differ by direction.
+    friction_on: bool = True
+    friction_pos: tuple[float, ...] = (0.045, 0.060, 0.050)
+    friction_neg: tuple[float, ...] = (0.035, 0.040, 0.070)
+    friction_v_scale: float = 0.01  # rad/s over which the asymmetric part switches on
+
+    # Motor response: linear beyond 0.2 N m (the paper), attenuated below (see _motor_response).
+    motor_nonlinearity_on: bool = True
+    motor_linear_torque: float = 0.2
+
+    # Torque limits (N m): EC60 flat peak torque is a few N m; 4 N m leaves headroom over the
+    # largest controller command (gravity 1.6 N m + J^T f with |f| <= 5.5 N, about 3 N m).
+    torque_limit_on: bool = True
+    torque_limit: tuple[float, ...] = (4.0, 4.0, 4.0)
+
+    # Sensing: 4096 counts per revolution quadrature encoders (the paper), read at the control
+    # rate; velocity from a first-order low-pass of the finite difference of encoder readings.
+    # One count per 1 ms step is 1.5 rad/s of raw finite difference, so the filter matters; 5 ms
+    # (32 Hz cut-off) keeps that noise below ~0.3 rad/s while lagging the arm's ~2 Hz motions
+    # by only a few degrees of phase.
+    quantize_on: bool = True
+    encoder_cpr: int = 4096
+    velocity_filter_tau: float = 0.005
+
+    @classmethod
+    def ideal(cls, **overrides) -> "PlantConfig":
+        base = cls(
+            damping_on=False,
+            friction_on=False,
+            motor_nonlinearity_on=False,
+            torque_limit_on=False,
+            quantize_on=False,
+            velocity_filter_tau=0.0,
+        )
+        return replace(base, **overrides)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def validate(self, n: int) -> None:
+        if self.physics_dt <= 0 or self.control_period <= 0:
+            raise ValueError("physics_dt and control_period must be positive")
+        ratio = self.control_period / self.physics_dt
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                f"control_period {self.control_period} must be a whole multiple of physics_dt {self.physics_dt}"
+            )
+        for name in ("damping", "friction_pos", "friction_neg", "torque_limit"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"PlantConfig.{name} needs {n} values, one per coordinate")
+        if self.encoder_cpr < 1:
+            raise ValueError("encoder_cpr must be a positive count")
+
+
+@dataclass
+class Measurement:
+    q: np.ndarray  # (B, n) encoder reading
+    qdot: np.ndarray  # (B, n) velocity estimate
+
+
+class Plant:
+    """B copies of a robot in MuJoCo with actuator and sensor non-idealities (batch axis first)."""
+
+    def __init__(self, robot: RobotModel, config: PlantConfig | None = None, *, ideal: bool = False,
+                 batch: int = 1):
+        if config is None:
+            config = PlantConfig.ideal() if ideal else PlantConfig()
+        n = robot.n
+        config.validate(n)
+        self.robot = robot
+        self.config = config
+        self.batch = batch
+        self.model = self._configured_model(robot, config)
+        self.data = [mujoco.MjData(self.model) for _ in range(batch)]
+        self.substeps = int(round(config.control_period / config.physics_dt))
+        self._res = 2.0 * np.pi / config.encoder_cpr
+        self._delta = 0.5 * (np.asarray(config.friction_pos) - np.asarray(config.friction_neg))
+        self._q_meas_prev = np.zeros((batch, n))
+        self._qdot_est = np.zeros((batch, n))
+        self.time = 0.0
+
+    @staticmethod
+    def _configured_model(robot: RobotModel, cfg: PlantConfig) -> mujoco.MjModel:
+        """A copy of the robot's model with damping and symmetric friction placed on q.
+
+        Each coordinate q_i is a joint or a fixed tendon (the actuator's transmission), so its
+        damping and frictionloss go on that joint's dof or on that tendon.
+        """
+        m = mujoco.MjModel.from_xml_path(str(robot.path)) if robot.path else robot.model
+        m.opt.timestep = cfg.physics_dt
+        mean_friction = 0.5 * (np.asarray(cfg.friction_pos) + np.asarray(cfg.friction_neg))
+        for i in range(robot.n):
+            damping = cfg.damping[i] if cfg.damping_on else 0.0
+            friction = mean_friction[i] if cfg.friction_on else 0.0
+            if m.nu == 0 or int(m.actuator_trntype[i]) == int(mujoco.mjtTrn.mjTRN_JOINT):
+                j = i if m.nu == 0 else m.actuator_trnid[i, 0]
+                dof = m.jnt_dofadr[j]
+                m.dof_damping[dof] = damping
+                m.dof_frictionloss[dof] = friction
+            else:
+                t = m.actuator_trnid[i, 0]
+                m.tendon_damping[t] = damping
+                m.tendon_frictionloss[t] = friction
+        return m
+
+    # ------------------------------------------------------------------------------------ state
+    def reset(self, q: np.ndarray, qdot: np.ndarray | None = None) -> Measurement:
+        q = np.broadcast_to(np.asarray(q, dtype=float), (self.batch, self.robot.n))
+        qdot = np.zeros_like(q) if qdot is None else np.broadcast_to(qdot, q.shape)
+        for b, d in enumerate(self.data):
+            mujoco.mj_resetData(self.model, d)
+            d.qpos[:] = self.robot.Ainv @ q[b]
+            d.qvel[:] = self.robot.Ainv @ qdot[b]
+            mujoco.mj_forward(self.model, d)
+        self.time = 0.0
+        q_meas = self._quantize(q)
+        self._q_meas_prev = q_meas
+        self._qdot_est = np.zeros_like(q) if self.config.quantize_on else np.array(qdot, dtype=float)
+        return Measurement(q_meas.copy(), self._qdot_est.copy())
+
+    @property
+    def q(self) -> np.ndarray:
+        """True coordinates (B, n), for logging and metrics; controllers see `Measurement`."""
+        return np.stack([self.robot.A @ d.qpos for d in self.data])
+
+    @property
+    def qdot(self) -> np.ndarray:
+        return np.stack([self.robot.A @ d.qvel for d in self.data])
+
+    def _quantize(self, q: np.ndarray) -> np.ndarray:
+        if not self.config.quantize_on:
+            return np.array(q, dtype=float)
+        return np.round(q / self._res) * self._res
+
+    # ------------------------------------------------------------------------------------ stepping
+    def delivered_torque(self, tau_cmd: np.ndarray) -> np.ndarray:
+        """What the motors apply for a command: torque limit, then the motor's response."""
+        cfg = self.config
+        tau = np.array(tau_cmd, dtype=float)
+        if cfg.torque_limit_on:
+            lim = np.asarray(cfg.torque_limit)
+            tau = np.clip(tau, -lim, lim)
+        if cfg.motor_nonlinearity_on:
+            tau = _motor_response(tau, cfg.motor_linear_torque)
+        return tau
+
+    def step(self, tau_cmd: np.ndarray) -> Measurement:
+        """Apply torque commands (B, n) for one control period and return the new measurement."""
+        tau_cmd = np.asarray(tau_cmd, dtype=float).reshape(self.batch, self.robot.n)
+        if not np.all(np.isfinite(tau_cmd)):
+            raise ValueError(f"non-finite torque command {tau_cmd.tolist()} sent to the plant")
+        tau = self.delivered_torque(tau_cmd)
+        qfrc_act = self.robot.tau_to_qfrc(tau)  # (B, nv); ctrl = tau / gear below
+        A, cfg = self.robot.A, self.config
+        for b, d in enumerate(self.data):
+            if self.model.nu:
+                d.ctrl[:] = tau[b] / self.model.actuator_gear[:, 0]
+            else:
+                d.qfrc_applied[:] = qfrc_act[b]
+            for _ in range(self.substeps):
+                if cfg.friction_on:
+                    v = A @ d.qvel
+                    f_asym = -self._delta * (1.0 - np.exp(-np.abs(v) / cfg.friction_v_scale))
+                    extra = A.T @ f_asym
+                    d.qfrc_applied[:] = extra if self.model.nu else qfrc_act[b] + extra
+                mujoco.mj_step(self.model, d)
+        self.time += cfg.control_period
+        return self._measure()
+
+    def _measure(self) -> Measurement:
+        q_meas = self._quantize(self.q)
+        if self.config.quantize_on or self.config.velocity_filter_tau > 0:
+            raw = (q_meas - self._q_meas_prev) / self.config.control_period
+            tau_f = self.config.velocity_filter_tau
+            alpha = 1.0 if tau_f <= 0 else self.config.control_period / (tau_f + self.config.control_period)
+            self._qdot_est = self._qdot_est + alpha * (raw - self._qdot_est)
+        else:
+            self._qdot_est = self.qdot
+        self._q_meas_prev = q_meas
+        return Measurement(q_meas.copy(), self._qdot_est.copy())
