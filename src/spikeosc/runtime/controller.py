@@ -1,0 +1,329 @@
+"""NeuralController: a compiled controller run as B robots' spiking networks, batch axis first.
+
+Same call shape as `spikeosc.control.AnalyticalController`: ``tau = ctrl(q, f)`` with q (B, n)
+measured joint coordinates and f (B, 3) the desired task force from the host's PD law; each call
+advances the networks by one control period and returns the torques the host sends (B, n).
+
+Every robot runs the same compiled network (one set of mismatch draws, from the file) with its own
+state and its own random streams (decoder FPGA bytes, Poisson input), seeded from one seed.
+Per-robot mismatch would be added by giving the per-neuron constant arrays (``_enc``, ``_g``,
+``_c``, ``_P``, decoder ``weight``/``mag``/``scale``) a leading batch axis and indexing them with
+b in `kernels.robot_period`; nothing else changes.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+
+from spikeosc.runtime import kernels
+from spikeosc.signal import decoding, encoding, filters, transport
+
+# Defaults (seconds). See the NeuralController docstring for why.
+DEFAULT_DT = 2.5e-4
+DEFAULT_CONTROL_PERIOD = 1e-3
+DEFAULT_FILTER_TAU = 0.01
+# below this many robots one thread beats the cost of waking numba's thread pool
+PARALLEL_MIN_BATCH = 4
+
+
+class ControllerConfigError(ValueError):
+    """A NeuralController parameter that cannot be used."""
+
+
+def _torque_index(name: str, outputs: tuple[str, ...]) -> int:
+    if name in outputs:
+        return outputs.index(name)
+    m = re.fullmatch(r"tau(\d+)", name)
+    if m is None:
+        raise ControllerConfigError(f"pool output {name!r} is not one of the torques {outputs}")
+    return int(m.group(1))
+
+
+def _affine_drive(model, params: dict, d: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(g, c) with drive = g * (e.s) + c: what the kernel feeds the model each step.
+
+    LIF: the input current J = gain * u + bias of u = e.s; QIF: the signed encoder rate u [Hz].
+    """
+
+    def f(es: float) -> np.ndarray:
+        u = model.drive(np.full(n, es), d)
+        return model.current(u, params) if model.name == "lif" else u
+
+    c = f(0.0)
+    g = f(1.0) - c
+    if not np.allclose(f(-0.5), c - 0.5 * g, rtol=1e-9, atol=1e-9):
+        raise ControllerConfigError(f"neuron model {model.name!r} has a drive that is not affine in e.s")
+    return np.ascontiguousarray(g), np.ascontiguousarray(c)
+
+
+class NeuralController:
+    """Spiking controller for B robots built from a `CompiledController`.
+
+    Parameters (SI units)
+    ----------
+    compiled : CompiledController
+        pools with encoders, neuron parameters and decoders (from `spikeosc.nef`).
+    batch : int, default 1
+        number of robots B stepped together; B = 1 is not special.
+    dt : float, default 0.25 ms
+        neural time step. The neuron kernels integrate each step in closed form (LIF exactly, QIF
+        exactly at the step's conductances), so dt sets how finely input spikes and conductance
+        changes are sampled, not a stability limit: 0.25 ms is 1/20 of the QIF synaptic and
+        membrane time constants (4-5 ms) and a quarter of the shortest refractory period, so no
+        neuron can need two spikes in a step, while a 1 ms control period is 4 steps. Halving it
+        changed nothing in the reaching study of the lead's note (run it for your settings).
+    control_period : float, default 1 ms
+        time advanced per call; the paper's loop runs above 500 Hz, Neurobot's EtherCAT at
+        1 kHz. Must be a whole number of dt.
+    decode : "probabilistic" | "quantized" | "exact", default "probabilistic"
+        decoder FPGA mode (`spikeosc.signal.decoding`); probabilistic is the hardware.
+    latency : float, default 2 ms
+        host playout-buffer latency added to the output spike streams
+        (`spikeosc.signal.transport`); 0 allowed.
+    usb_period : float, default 1 ms
+        USB bulk-transfer period; 0 means every step is delivered at once.
+    filter_tau : float, default 10 ms
+        host exponential filter per output stream. The paper does not give it; 10 ms keeps the
+        relative spike noise of a few-kHz output stream near 10 % (std ~ 1/sqrt(2 tau r)) while
+        staying well inside the PD loop's ~100 ms closed-loop time scale (kp = 60 N/m on
+        0.5-2.4 kg). A study on reaching should confirm it.
+    input_mode : "deterministic" | "poisson", default "deterministic"
+        encoder FPGA spike generation for QIF pools (LIF pools take their current directly).
+    seed : int, default 0
+        seeds the initial neuron states and every robot's random stream; same seed, same spikes.
+    record : bool, default False
+        keep the last control period's spikes, (B, n_sub, N), for a raster (`last_spikes`).
+    parallel : bool or None, default None
+        use numba's threads over robots; None: when B >= 4.
+    """
+
+    def __init__(self, compiled, batch: int = 1, dt: float = DEFAULT_DT,
+                 control_period: float = DEFAULT_CONTROL_PERIOD, decode: str = "probabilistic",
+                 latency: float = transport.DEFAULT_LATENCY,
+                 usb_period: float = transport.DEFAULT_USB_PERIOD,
+                 filter_tau: float = DEFAULT_FILTER_TAU, input_mode: str = "deterministic",
+                 seed: int = 0, record: bool = False, parallel: bool | None = None):
+        if not (isinstance(batch, (int, np.integer)) and batch >= 1):
+            raise ControllerConfigError(f"batch = {batch!r}; expected an integer >= 1")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ControllerConfigError(f"dt = {dt!r}; expected a positive number of seconds")
+        if decode not in decoding.MODE_CODE:
+            raise ControllerConfigError(
+                f"decode = {decode!r}; expected one of {', '.join(decoding.DECODE_MODES)}")
+        if input_mode not in kernels.INPUT_CODE:
+            raise ControllerConfigError(
+                f"input_mode = {input_mode!r}; expected one of {', '.join(kernels.INPUT_CODE)}")
+        try:
+            self.n_sub = transport.steps_of(control_period, dt, "control_period")
+            self.transport = transport.Transport(dt=dt, usb_period=usb_period, latency=latency)
+            self.transport.latency_steps, self.transport.usb_steps  # validate now
+            a_filt = filters.filter_coefficient(dt, filter_tau)
+        except ValueError as e:
+            raise ControllerConfigError(str(e)) from None
+        if self.n_sub < 1:
+            raise ControllerConfigError(f"control_period = {control_period!r} is shorter than dt = {dt!r}")
+
+        self.compiled = compiled
+        self.batch = int(batch)
+        self.dt = float(dt)
+        self.control_period = self.n_sub * self.dt
+        self.decode_mode = decode
+        self.latency = float(latency)
+        self.usb_period = float(usb_period)
+        self.filter_tau = float(filter_tau)
+        self.input_mode = input_mode
+        self.seed = int(seed)
+        self.record = bool(record)
+        self.parallel = self.batch >= PARALLEL_MIN_BATCH if parallel is None else bool(parallel)
+        self._a_filt = a_filt
+        self._build(compiled)
+        self.reset()
+
+    # ------------------------------------------------------------------------------ build
+    def _build(self, compiled) -> None:
+        self.inputs = tuple(compiled.inputs)
+        self.outputs = tuple(compiled.outputs)
+        self.n = len(self.outputs)
+        pools = list(compiled.pools)
+        models = [compiled.neuron_model(p) for p in range(len(pools))]
+        names = {m.name for m in models}
+        if len(names) != 1:
+            raise ControllerConfigError(f"pools mix neuron models {sorted(names)}; one model per controller")
+        self.model = models[0]
+        self.model_name = self.model.name
+        if self.model_name not in kernels.MODEL_CODE:
+            raise ControllerConfigError(f"neuron model {self.model_name!r} has no runtime kernel")
+
+        P = len(pools)
+        dims = [len(pool.domain) for pool in pools]
+        dmax = max(dims)
+        sizes = [pool.encoders.shape[0] for pool in pools]
+        self.pool_sizes = tuple(sizes)
+        self.pool_offsets = tuple(int(x) for x in np.concatenate([[0], np.cumsum(sizes)]))
+        self.n_neurons = int(sum(sizes))
+        in_idx = np.zeros((P, dmax), dtype=np.int64)
+        lo = np.zeros((P, dmax))
+        inv_half = np.ones((P, dmax))
+        enc = np.zeros((self.n_neurons, dmax))
+        g = np.zeros(self.n_neurons)
+        c = np.zeros(self.n_neurons)
+        kp_rows = []
+        stream_torque = []
+        for p, pool in enumerate(pools):
+            for k, name in enumerate(pool.domain):
+                if name not in self.inputs:
+                    raise ControllerConfigError(f"pool {p} input {name!r} is not one of {self.inputs}")
+                in_idx[p, k] = self.inputs.index(name)
+            plo = np.asarray(pool.lo, dtype=float)
+            phi = np.asarray(pool.hi, dtype=float)
+            if np.any(phi <= plo):
+                raise ControllerConfigError(f"pool {p} has an empty input range lo={plo}, hi={phi}")
+            lo[p, : dims[p]] = plo
+            inv_half[p, : dims[p]] = 2.0 / (phi - plo)
+            sl = slice(self.pool_offsets[p], self.pool_offsets[p + 1])
+            enc[sl, : dims[p]] = pool.encoders
+            g[sl], c[sl] = _affine_drive(models[p], pool.params, dims[p], sizes[p])
+            kp_rows.append(np.vstack(models[p].kernel_params(pool.params)))
+            stream_torque += [_torque_index(o, self.outputs) for o in pool.outputs]
+        self._in_idx, self._in_dim = in_idx, np.array(dims, dtype=np.int64)
+        self._lo, self._inv_half = lo, inv_half
+        self._enc, self._g, self._c = np.ascontiguousarray(enc), g, c
+        self._P = np.ascontiguousarray(np.hstack(kp_rows))
+        self.table = decoding.build_table([np.asarray(pl.decoders, dtype=float) for pl in pools],
+                                          self.decode_mode)
+        self._stream_torque = np.array(stream_torque, dtype=np.int64)
+        self._delays = self.transport.delays()
+        self.n_pools = P
+        self.pool_dims = tuple(dims)
+
+    def _initial_states(self) -> np.ndarray:
+        B, N = self.batch, self.n_neurons
+        S = np.zeros((kernels.N_STATE[self.model_name], B, N))
+        enc_rng = np.ones((B, N) if self.model_name == "qif" else (B, 1), dtype=np.uint64)
+        ss = np.random.SeedSequence([self.seed, 1])
+        for b, child in enumerate(ss.spawn(B)):
+            rng = np.random.default_rng(child)
+            for p in range(self.n_pools):
+                sl = slice(self.pool_offsets[p], self.pool_offsets[p + 1])
+                st = self.model.state_init(self.pool_sizes[p], rng)
+                for r, arr in enumerate(st.values()):
+                    S[r, b, sl] = arr
+                if self.model_name == "qif":
+                    es = encoding.encoder_state(self.pool_sizes[p], rng)
+                    S[4, b, sl], S[5, b, sl] = es["phase_exc"], es["phase_inh"]
+                    enc_rng[b, sl] = es["rng_state"]
+        return S, enc_rng
+
+    def reset(self) -> None:
+        """Back to the initial state of this seed: same seed, same spikes after reset."""
+        B, N, M = self.batch, self.n_neurons, self.table.n_streams
+        P, dmax = self._in_idx.shape
+        self._S, self._enc_rng = self._initial_states()
+        self._D = np.zeros((kernels.N_DRIVE[self.model_name], B, N))
+        self._s = np.zeros((B, P, dmax))
+        self._spiked = np.zeros((B, N))
+        self._rng = decoding.seed_streams(self.seed, B)
+        self._ring = np.zeros((B, self.transport.ring_length, M))
+        self._play = np.zeros((B, M))
+        self._xf = np.zeros((B, M))
+        self._torque = np.zeros((B, self.n))
+        self._raster = np.zeros((B, self.n_sub, N) if self.record else (1, 1, 1))
+        self._u = np.zeros((B, len(self.inputs)))
+        self.saturation_counts = np.zeros((B, P, dmax), dtype=np.int64)
+        self.nan_counts = np.zeros((B, P, dmax), dtype=np.int64)
+        self.bad_input_steps = np.zeros(B, dtype=np.int64)
+        self.spike_counts = np.zeros(B)
+        self.steps = 0
+        self._k = 0
+
+    # ------------------------------------------------------------------------------ step
+    def __call__(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Torques (B, n) after one control period with measured q (B, n) and desired f (B, 3)."""
+        q = np.asarray(q, dtype=np.float64)
+        f = np.asarray(f, dtype=np.float64)
+        if q.ndim == 1:
+            q = q[None]
+        if f.ndim == 1:
+            f = f[None]
+        n_q = len(self.inputs) - f.shape[-1]
+        if q.shape != (self.batch, n_q) or f.shape[0] != self.batch:
+            raise ControllerConfigError(
+                f"q has shape {q.shape} and f {f.shape}; expected ({self.batch}, {n_q}) and ({self.batch}, 3)")
+        u = self._u
+        u[:, :n_q] = q
+        u[:, n_q:] = f
+        kern = kernels.control_period_parallel if self.parallel else kernels.control_period_serial
+        t = self.table
+        kern(kernels.MODEL_CODE[self.model_name], kernels.INPUT_CODE[self.input_mode], u,
+             self._in_idx, self._in_dim, self._lo, self._inv_half, self._s,
+             self.saturation_counts, self.nan_counts, self.bad_input_steps,
+             self._enc, t.neuron_pool, self._g, self._c, self._S, self._D, self._P, self._enc_rng,
+             self.dt, self.n_sub, self._spiked, t.mode, t.stream_start, t.n_out, t.weight,
+             t.mag, self._rng, self._ring, self._delays, self._k, self._play, self._a_filt,
+             self._xf, t.scale, self._stream_torque, self._torque, self.record, self._raster,
+             self.spike_counts)
+        self._k += self.n_sub
+        self.steps += 1
+        return self._torque.copy()
+
+    step = __call__
+
+    # ------------------------------------------------------------------------------ readouts
+    @property
+    def time(self) -> float:
+        return self._k * self.dt
+
+    @property
+    def input_saturation_fraction(self) -> float:
+        """Fraction of (robot, control step) pairs with any input clipped or NaN-replaced."""
+        return float(self.bad_input_steps.sum()) / (self.steps * self.batch) if self.steps else 0.0
+
+    @property
+    def stream_rates(self) -> np.ndarray:
+        """Filtered output stream rates (B, M) [Hz], before the host's per-stream scale."""
+        return self._xf.copy()
+
+    def last_spikes(self, pool: int | None = None) -> np.ndarray:
+        """Spike counts of the last control period, (B, n_sub, N_pool) (needs record=True)."""
+        if not self.record:
+            raise RuntimeError("construct the controller with record=True to keep spikes")
+        if pool is None:
+            return self._raster.copy()
+        return self._raster[:, :, self.pool_offsets[pool] : self.pool_offsets[pool + 1]].copy()
+
+    def mean_rate(self) -> np.ndarray:
+        """Mean firing rate per robot since reset [Hz per neuron]."""
+        t = self._k * self.dt
+        return self.spike_counts / (self.n_neurons * t) if t > 0 else np.zeros(self.batch)
+
+    def rates_decode(self, q: np.ndarray, f: np.ndarray, decode: str | None = None) -> np.ndarray:
+        """Steady-state torques (B, n) from the neurons' rate curves, no spikes, no filter.
+
+        decode: None uses the expected value of this controller's decoder mode (8-bit weights for
+        quantized and probabilistic), "exact" the float decoders.
+        """
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        f = np.atleast_2d(np.asarray(f, dtype=float))
+        u = np.concatenate([q, f], axis=1)
+        table = self.table if decode is None else decoding.build_table(
+            [np.asarray(pl.decoders, dtype=float) for pl in self.compiled.pools], decode)
+        out = np.zeros((u.shape[0], self.n))
+        for p, pool in enumerate(self.compiled.pools):
+            d = self.pool_dims[p]
+            x = u[:, self._in_idx[p, :d]]
+            x = np.where(np.isnan(x), 0.5 * (np.asarray(pool.lo) + np.asarray(pool.hi)), x)
+            s = np.clip((x - self._lo[p, :d]) * self._inv_half[p, :d] - 1.0, -1.0, 1.0)
+            model = self.compiled.neuron_model(p)
+            rates = model.rates(model.drive(s @ np.asarray(pool.encoders).T, d), pool.params)
+            sl = slice(self.pool_offsets[p], self.pool_offsets[p + 1])
+            j0, nj = table.stream_start[p], table.n_out[p]
+            w = table.weight[sl, :nj] * table.scale[j0 : j0 + nj]
+            if table.mode == decoding.PROBABILISTIC:
+                w = w * table.mag[sl, :nj] / 256.0
+            y = rates @ w
+            for k in range(nj):
+                out[:, self._stream_torque[j0 + k]] += y[:, k]
+        return out
