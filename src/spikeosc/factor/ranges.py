@@ -1,6 +1,6 @@
 """Range of a sub-function over its domain box, for scaling decoders.
 
-Dense sampling then polishing: the function is evaluated on a grid of about 4096 points that
+Dense sampling then polishing: the function is evaluated on a grid of about 4096 points (odd count per input) that
 includes the box's corners and edges, and the best sample for the minimum and for the maximum is
 refined with bounded L-BFGS-B. Every reported bound is a value the function attains in the box, so
 the interval is never wider than the truth; for the smooth trigonometric-polynomial terms of these
@@ -26,7 +26,8 @@ def function_range(
         return v, v
     d = len(symbols)
     f = sp.lambdify(symbols, expr, modules="numpy")
-    per_dim = max(2, int(round(GRID_POINTS ** (1.0 / d))))
+    # Odd, so the grid holds the box centre, where cosines of symmetric joint ranges peak.
+    per_dim = max(3, int(round(GRID_POINTS ** (1.0 / d))) | 1)
     axes = [np.linspace(lo, hi, per_dim) for lo, hi in box]
     grid = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
     vals = np.broadcast_to(np.asarray(f(*grid.T), dtype=float), (len(grid),))
@@ -36,7 +37,8 @@ def function_range(
 
     lo, hi = float(vals.min()), float(vals.max())
     for sign, start in ((1.0, grid[np.argmin(vals)]), (-1.0, grid[np.argmax(vals)])):
-        res = minimize(scalar, start, args=(sign,), method="L-BFGS-B", bounds=box)
+        res = minimize(scalar, start, args=(sign,), method="L-BFGS-B", bounds=box,
+                       options={"ftol": 1e-13, "gtol": 1e-10})
         v = sign * float(res.fun)
         if sign > 0:
             lo = min(lo, v)

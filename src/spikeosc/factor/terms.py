@@ -25,6 +25,8 @@ def plain(expr: sp.Expr, names: dict[str, int]) -> sp.Expr:
 
     Matching by name lets callers use symbols with assumptions (real=True, ...) while every
     sub-function we hand out is written in plain symbols, exactly what sympify(str(f)) returns.
+    Floats are rounded to the 15 significant digits sympy prints (a change below 1e-15 relative)
+    for the same reason: a printed function parses back to the identical expression.
     """
     expr = sp.sympify(expr)
     subs = {}
@@ -35,6 +37,8 @@ def plain(expr: sp.Expr, names: dict[str, int]) -> sp.Expr:
                 f"{list(names)}"
             )
         subs[s] = sp.Symbol(s.name)
+    for f in expr.atoms(sp.Float):
+        subs[f] = sp.Float(float(f"{float(f):.15g}"))
     return expr.xreplace(subs)
 
 
