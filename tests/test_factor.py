@@ -225,3 +225,14 @@ def test_cli_table_json_and_errors(capsys, tmp_path):
         assert main(["factor", *args]) != 0, args
         err = capsys.readouterr().err
         assert err.startswith("error: ") and err.count("\n") == 1, (args, err)
+
+
+def test_constant_and_zero_outputs():
+    x, y = sp.symbols("x y")
+    assert factorize([0, 0], {"x": (0, 1)}).pools == ()
+    fz = factorize([x * y + 2, sp.Integer(0), y], {"x": (0, 1), "y": (-1, 1)}, max_dim=2)
+    assert [p.domain for p in fz.pools] == [("x", "y")]
+    assert fz.pools[0].functions == {"tau0": x * y + 2, "tau2": y}  # tau1 is decoded by no pool
+    assert fz.pools[0].function_ranges["tau0"] == pytest.approx((1.0, 3.0))
+    with pytest.raises(FactorizationError, match="range of input"):
+        factorize([x], {"x": (1, 0)})

@@ -122,7 +122,7 @@ def factorize(
     first = {}
     for k, o in enumerate(owner):
         first.setdefault(o, k)
-    used = sorted(set(owner) | ({0} if not terms else set()), key=lambda i: first.get(i, -1))
+    used = sorted(set(owner), key=lambda i: first[i])  # an all-zero law has no pools
 
     pool_fns: list[dict[int, sp.Expr]] = []
     for i in used:
