@@ -56,6 +56,7 @@ def run_reach(
     plant: PlantConfig = PlantConfig(),
     reference: Controller | None = None,
     on_progress: Callable[[int, int], None] | None = None,
+    on_step: Callable[[int], None] | None = None,
     extra_params: dict | None = None,
 ) -> ReachResult:
     """Run the reaching task. Goals come from `np.random.default_rng(seed)`; the run is deterministic."""
@@ -64,12 +65,17 @@ def run_reach(
     p = Plant(robot, plant)
     pd = TaskPD(gains)
     t0 = time.perf_counter()
-    log = run_loop(p, controller, pd, traj, traj.duration, q_start, reference=reference, on_progress=on_progress)
+    log = run_loop(p, controller, pd, traj, traj.duration, q_start, reference=reference,
+                   on_progress=on_progress, on_step=on_step)
     wall = time.perf_counter() - t0
     m = reach_metrics(log, traj)
     m["force_clip_fraction"] = pd.clip_fraction
     m["force_clip_fraction_per_axis"] = pd.clipped_components / max(pd.steps, 1)
+    m["sensor_fault_fraction"] = float(log["sensor_faults"][0]) / len(log["t"])
+    if hasattr(controller, "input_saturation_fraction"):
+        m["input_saturation_fraction"] = float(controller.input_saturation_fraction)
     m["real_time_factor"] = traj.duration / wall
+    m["controller_real_time_factor"] = traj.duration / max(float(log["controller_time_s"]), 1e-12)
     m["wall_time_s"] = wall
     m["sim_time_s"] = traj.duration
     m["seed"] = seed

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Callable, Protocol
 
+import time
+
 import numpy as np
 
 from spikeosc.control.osc import TaskPD
@@ -31,11 +33,16 @@ def run_loop(
     reference: Controller | None = None,
     on_progress: Callable[[int, int], None] | None = None,
     progress_every: int = 500,
+    on_step: Callable[[int], None] | None = None,
 ) -> dict[str, np.ndarray]:
     """Run one episode; returns the log (time first axis, then batch): t, q, q_meas, x, x_des, f, tau.
 
     With `reference`, the reference controller's torques on the same (q_meas, f*) are logged as
     `tau_ref` (how the neural controller's torque error is measured against the analytical one).
+    `on_step(k)` is called after the controller's k-th call (e.g. to record spikes).
+
+    A non-finite sensor reading is replaced by that coordinate's last good reading (what a
+    driver does with a dropped frame) and counted in `log["sensor_faults"]` (per robot).
     """
     robot = plant.robot
     dt = plant.config.control_period
@@ -55,23 +62,38 @@ def run_loop(
         log["tau_ref"] = np.empty((steps, B, n))
     controller.reset()
     meas = plant.reset(q_start)
+    last_q, last_qdot = meas.q.copy(), meas.qdot.copy()
+    faults = np.zeros(B, dtype=np.int64)
+    controller_time = 0.0
     x = np.empty((B, 3))
     xdot = np.empty((B, 3))
     for k in range(steps):
+        bad = ~(np.isfinite(meas.q) & np.isfinite(meas.qdot))
+        if bad.any():
+            faults += bad.any(axis=1)
+            meas.q[bad] = last_q[bad]
+            meas.qdot[bad] = last_qdot[bad]
+        last_q, last_qdot = meas.q, meas.qdot
         for b in range(B):
             xb, J, _ = robot.task_terms(meas.q[b])
             x[b] = xb
             xdot[b] = J @ meas.qdot[b]
         f = pd(x, xdot, x_des[k])
+        t0 = time.perf_counter()
         tau = controller(meas.q, f)
+        controller_time += time.perf_counter() - t0
         log["q"][k] = plant.q
         log["q_meas"][k] = meas.q
         log["f"][k] = f
         log["tau"][k] = tau
         if reference is not None:
             log["tau_ref"][k] = reference(meas.q, f)
+        if on_step is not None:
+            on_step(k)
         meas = plant.step(tau)
         if on_progress is not None and (k + 1) % progress_every == 0:
             on_progress(k + 1, steps)
+    log["sensor_faults"] = faults
+    log["controller_time_s"] = np.array(controller_time)
     log["x"] = robot.fk(log["q"].reshape(-1, n)).reshape(steps, B, 3)
     return log

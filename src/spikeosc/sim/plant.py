@@ -90,6 +90,11 @@ class PlantConfig:
     encoder_cpr: int = 4096
     velocity_filter_tau: float = 0.005
 
+    # Fault injection for robustness tests, off by default: the probability that a coordinate's
+    # reading arrives as NaN in a control step (a dropped or corrupt EtherCAT frame).
+    sensor_fault_rate: float = 0.0
+    fault_seed: int = 0
+
     @classmethod
     def ideal(cls, **overrides) -> "PlantConfig":
         base = cls(
@@ -118,6 +123,8 @@ class PlantConfig:
                 raise ValueError(f"PlantConfig.{name} needs {n} values, one per coordinate")
         if self.encoder_cpr < 1:
             raise ValueError("encoder_cpr must be a positive count")
+        if not 0.0 <= self.sensor_fault_rate <= 1.0:
+            raise ValueError(f"sensor_fault_rate {self.sensor_fault_rate} is not a probability")
 
 
 @dataclass
@@ -146,6 +153,7 @@ class Plant:
         self._q_meas_prev = np.zeros((batch, n))
         self._qdot_est = np.zeros((batch, n))
         self.time = 0.0
+        self._fault_rng = np.random.default_rng(config.fault_seed)
 
     @staticmethod
     def _configured_model(robot: RobotModel, cfg: PlantConfig) -> mujoco.MjModel:
@@ -181,6 +189,7 @@ class Plant:
             d.qvel[:] = self.robot.Ainv @ qdot[b]
             mujoco.mj_forward(self.model, d)
         self.time = 0.0
+        self._fault_rng = np.random.default_rng(self.config.fault_seed)
         q_meas = self._quantize(q)
         self._q_meas_prev = q_meas
         self._qdot_est = np.zeros_like(q) if self.config.quantize_on else np.array(qdot, dtype=float)
@@ -189,11 +198,17 @@ class Plant:
     @property
     def q(self) -> np.ndarray:
         """True coordinates (B, n), for logging and metrics; controllers see `Measurement`."""
-        return np.stack([self.robot.A @ d.qpos for d in self.data])
+        out = np.empty((self.batch, self.robot.n))
+        for b, d in enumerate(self.data):
+            out[b] = self.robot.A @ d.qpos
+        return out
 
     @property
     def qdot(self) -> np.ndarray:
-        return np.stack([self.robot.A @ d.qvel for d in self.data])
+        out = np.empty((self.batch, self.robot.n))
+        for b, d in enumerate(self.data):
+            out[b] = self.robot.A @ d.qvel
+        return out
 
     def _quantize(self, q: np.ndarray) -> np.ndarray:
         if not self.config.quantize_on:
@@ -218,20 +233,21 @@ class Plant:
         if not np.all(np.isfinite(tau_cmd)):
             raise ValueError(f"non-finite torque command {tau_cmd.tolist()} sent to the plant")
         tau = self.delivered_torque(tau_cmd)
-        qfrc_act = self.robot.tau_to_qfrc(tau)  # (B, nv); ctrl = tau / gear below
-        A, cfg = self.robot.A, self.config
+        A, cfg, m = self.robot.A, self.config, self.model
+        qfrc_act = None if m.nu else self.robot.tau_to_qfrc(tau)
+        gear = m.actuator_gear[:, 0] if m.nu else None
         for b, d in enumerate(self.data):
-            if self.model.nu:
-                d.ctrl[:] = tau[b] / self.model.actuator_gear[:, 0]
+            if m.nu:
+                d.ctrl[:] = tau[b] / gear
             else:
                 d.qfrc_applied[:] = qfrc_act[b]
-            for _ in range(self.substeps):
-                if cfg.friction_on:
-                    v = A @ d.qvel
-                    f_asym = -self._delta * (1.0 - np.exp(-np.abs(v) / cfg.friction_v_scale))
-                    extra = A.T @ f_asym
-                    d.qfrc_applied[:] = extra if self.model.nu else qfrc_act[b] + extra
-                mujoco.mj_step(self.model, d)
+            if cfg.friction_on and np.any(self._delta):
+                # The asymmetric friction part is smooth in velocity, so holding it over one
+                # control period (like the command) is accurate and keeps the substeps in C.
+                v = A @ d.qvel
+                extra = A.T @ (-self._delta * (1.0 - np.exp(-np.abs(v) / cfg.friction_v_scale)))
+                d.qfrc_applied[:] = extra if m.nu else qfrc_act[b] + extra
+            mujoco.mj_step(m, d, self.substeps)
         self.time += cfg.control_period
         return self._measure()
 
@@ -245,4 +261,9 @@ class Plant:
         else:
             self._qdot_est = self.qdot
         self._q_meas_prev = q_meas
-        return Measurement(q_meas.copy(), self._qdot_est.copy())
+        meas = Measurement(q_meas.copy(), self._qdot_est.copy())
+        if self.config.sensor_fault_rate > 0:
+            bad = self._fault_rng.uniform(size=q_meas.shape) < self.config.sensor_fault_rate
+            meas.q[bad] = np.nan
+            meas.qdot[bad] = np.nan
+        return meas

@@ -1,0 +1,162 @@
+"""Neural-controller pieces of the experiments: building or loading a compiled controller, the
+runtime's construction from experiment options, and the spike raster of the paper's Fig. 1B."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from spikeosc.robots.model import RobotModel
+
+
+@dataclass(frozen=True)
+class NeuralOptions:
+    """How the spiking controller is built and run (defaults: the paper's system)."""
+
+    neurons: int = 256
+    neuron: str = "qif"
+    encoders: str = "basis-pursuit"
+    tuning: str = "measured"
+    decode: str = "probabilistic"
+    dt: float | None = None  # None: the runtime's default
+    filter_tau: float | None = None
+    latency: float | None = None
+    usb_period: float | None = None
+    input_mode: str = "deterministic"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def runtime_kwargs(self) -> dict:
+        kw = {"decode": self.decode, "input_mode": self.input_mode}
+        for k in ("dt", "filter_tau", "latency", "usb_period"):
+            v = getattr(self, k)
+            if v is not None:
+                kw[k] = v
+        return kw
+
+
+def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int):
+    """Factorize the robot's control law and compile it into spiking pools."""
+    from spikeosc.factor import factor_robot
+    from spikeosc.nef import compile_controller
+
+    fact = factor_robot(robot)
+    return compile_controller(
+        fact, neurons=opts.neurons, neuron=opts.neuron, encoders=opts.encoders, tuning=opts.tuning, seed=seed
+    )
+
+
+def load_compiled(path: str | Path):
+    from spikeosc.nef.compiled import CompiledController
+
+    return CompiledController.load(path)
+
+
+def make_runtime(compiled, opts: NeuralOptions, seed: int, record: bool = False, batch: int = 1):
+    from spikeosc.runtime import NeuralController
+
+    return NeuralController(compiled, batch=batch, seed=seed, record=record, **opts.runtime_kwargs())
+
+
+class SpikeRecorder:
+    """Collects (time, neuron) of every spike in a window of control steps, robot 0."""
+
+    def __init__(self, controller, k_start: int, k_stop: int):
+        self.ctrl = controller
+        self.k_start, self.k_stop = k_start, k_stop
+        self.times: list[np.ndarray] = []
+        self.neurons: list[np.ndarray] = []
+
+    def __call__(self, k: int) -> None:
+        if not (self.k_start <= k < self.k_stop):
+            return
+        raster = self.ctrl.last_spikes()[0]  # (n_sub, N)
+        sub, idx = np.nonzero(raster)
+        self.times.append((k + (sub + 1) / raster.shape[0]) * self.ctrl.control_period)
+        self.neurons.append(idx)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self.times:
+            return np.zeros(0), np.zeros(0, dtype=np.int64)
+        return np.concatenate(self.times), np.concatenate(self.neurons)
+
+
+def raster_figure(times, neurons, ctrl, log, window: tuple[float, float], out: Path) -> list[Path]:
+    """Fig. 1B: spikes of every pool during one reach, the torques underneath."""
+    import matplotlib.pyplot as plt
+
+    from spikeosc.experiments.figures import _save
+
+    fig, (ax_r, ax_t) = plt.subplots(2, 1, figsize=(10, 7), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]})
+    offs = ctrl.pool_offsets
+    for p in range(len(offs) - 1):
+        sel = (neurons >= offs[p]) & (neurons < offs[p + 1])
+        ax_r.scatter(times[sel], neurons[sel], s=0.3, color=f"C{p}", marker="|", linewidths=0.4, rasterized=True)
+        ax_r.text(window[1], 0.5 * (offs[p] + offs[p + 1]), f" pool {p}", va="center", fontsize=8, color=f"C{p}")
+    ax_r.set_ylim(0, offs[-1])
+    ax_r.set_ylabel("neuron")
+    ax_r.set_title(f"spikes of {len(offs) - 1} pools x {ctrl.pool_sizes[0]} neurons during one reach")
+    t = log["t"]
+    sel = (t >= window[0]) & (t < window[1])
+    for j in range(log["tau"].shape[2]):
+        ax_t.plot(t[sel], log["tau"][sel, 0, j], color=f"C{j}", lw=0.8, label=f"tau{j} neural")
+        if "tau_ref" in log:
+            ax_t.plot(t[sel], log["tau_ref"][sel, 0, j], "--", color="k", lw=0.8, label="analytical" if j == 0 else None)
+    ax_t.set_ylabel("torque (N m)")
+    ax_t.set_xlabel("time (s)")
+    ax_t.legend(fontsize=7, ncol=4, loc="upper right")
+    ax_t.set_xlim(*window)
+    fig.tight_layout()
+    return _save(fig, out, "raster")
+
+
+def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg, out: Path,
+                     controller_file: Path | None = None, on_progress=None, log=print):
+    """The reaching task driven by the spiking controller, with torque error and Fig. 1B.
+
+    Builds the controller (and saves it as DIR/controller.npz) unless a file is given. The
+    analytical controller is evaluated on the same measured states at every step as the
+    reference for the torque error.
+    """
+    import time
+
+    from spikeosc.control.osc import AnalyticalController, Gains
+    from spikeosc.experiments.io import write_json
+    from spikeosc.experiments.reach import run_reach, write_reach_outputs
+
+    out = Path(out)
+    if controller_file is not None:
+        compiled = load_compiled(controller_file)
+        source = str(controller_file)
+    else:
+        t0 = time.perf_counter()
+        compiled = compile_for(robot, opts, seed)
+        log(f"built the controller ({opts.neurons} {opts.neuron} neurons per pool) in {time.perf_counter() - t0:.1f} s")
+        compiled.save(out / "controller.npz")
+        source = str(out / "controller.npz")
+    ctrl = make_runtime(compiled, opts, seed, record=True)
+    seg = reach_cfg.reach_time + reach_cfg.hold_time
+    r = 1 if reach_cfg.n_reaches > 1 else 0
+    k0 = int(round(r * seg / plant_cfg.control_period))
+    k1 = int(round((r * seg + reach_cfg.reach_time) / plant_cfg.control_period))
+    rec = SpikeRecorder(ctrl, k0, k1)
+    result = run_reach(
+        robot, ctrl, "neural", seed, reach=reach_cfg, gains=Gains(), plant=plant_cfg,
+        reference=AnalyticalController(robot), on_progress=on_progress, on_step=rec,
+        extra_params={"neural": opts.to_dict(), "controller_file": source,
+                      "runtime": {"dt": ctrl.dt, "control_period": ctrl.control_period,
+                                  "filter_tau": ctrl.filter_tau, "latency": ctrl.latency,
+                                  "usb_period": ctrl.usb_period, "decode": ctrl.decode_mode},
+                      "compiled_settings": getattr(compiled, "settings", {})},
+    )
+    result.metrics["neurons_per_pool"] = int(ctrl.pool_sizes[0])
+    result.metrics["total_neurons"] = int(ctrl.n_neurons)
+    result.metrics["mean_rate_hz"] = float(ctrl.mean_rate()[0])
+    written = write_reach_outputs(result, out, f"{robot.name}: neural controller ({ctrl.n_neurons} neurons), seed {seed}")
+    times, neurons = rec.arrays()
+    window = (k0 * plant_cfg.control_period, k1 * plant_cfg.control_period)
+    written["figures"] += [str(p) for p in raster_figure(times, neurons, ctrl, result.log, window, out)]
+    return result, written
