@@ -11,7 +11,11 @@ from spikeosc.symbolic import derive, task_force_law
 
 
 def law_ranges(n: int, joint_range_deg: float, force_range: float) -> dict[str, tuple[float, float]]:
-    """Input box: every q in +-joint_range_deg (degrees, given in rad) and every f in +-force_range N."""
+    """Input box centred on q = 0: each q in +-joint_range_deg degrees (in rad), each f in +-force_range N.
+
+    A slide coordinate gets the same number, read as metres; pass explicit ranges to factorize()
+    for robots where that is wrong.
+    """
     r = math.radians(float(joint_range_deg))
     F = float(force_range)
     out = {f"q{i}": (-r, r) for i in range(n)}
