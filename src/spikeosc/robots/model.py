@@ -8,6 +8,10 @@ gear), so generalized forces map as qfrc = A^T tau and, conversely, tau = A^-T q
 Jacobians map with A^-1 (qvel = A^-1 qdot, J_q = J_qvel A^-1).
 
 A model without actuators is controlled in its joint coordinates (A = I).
+
+The robot is the model's hinge and slide joints; other joints (free or ball joints of objects in
+the scene, such as a drawing surface) are part of the world, not of q. `qpos_adr` and `dof_adr`
+index the robot's entries of MuJoCo's qpos and qvel, and A is square over them.
 """
 
 from __future__ import annotations
@@ -33,9 +37,8 @@ def builtin_path(name: str) -> Path:
 
 
 def _transmission_matrix(m: mujoco.MjModel) -> np.ndarray:
-    """Rows of A (q = A qpos), one per actuator, from joint and fixed-tendon transmissions."""
-    if m.nu == 0:
-        return np.eye(m.nq)
+    """Rows of A (q = A qpos, over all of qpos), one per actuator, from joint and fixed-tendon
+    transmissions."""
     A = np.zeros((m.nu, m.nq))
     for i in range(m.nu):
         trn = int(m.actuator_trntype[i])
@@ -70,18 +73,24 @@ class RobotModel:
 
     def __post_init__(self) -> None:
         m = self.model
-        bad = [
-            mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) or str(j)
-            for j in range(m.njnt)
-            if int(m.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+        robot_joints = [
+            j for j in range(m.njnt)
+            if int(m.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         ]
-        if bad:
-            raise ModelError(f"joints {bad} are not hinge or slide joints; only those are supported")
+        if not robot_joints:
+            raise ModelError("the model has no hinge or slide joints to control")
+        self.joint_ids = np.array(robot_joints, dtype=np.int64)
+        self.qpos_adr = np.array([m.jnt_qposadr[j] for j in robot_joints], dtype=np.int64)
+        self.dof_adr = np.array([m.jnt_dofadr[j] for j in robot_joints], dtype=np.int64)
         self.site_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, self.site)
         if self.site_id < 0:
             sites = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SITE, s) for s in range(m.nsite)]
             raise ModelError(f"site {self.site!r} not found in the model; sites are {sites}")
-        self.A = _transmission_matrix(m)
+        full = _transmission_matrix(m) if m.nu else np.eye(m.nq)[self.qpos_adr]
+        others = np.setdiff1d(np.arange(m.nq), self.qpos_adr)
+        if m.nu and np.any(full[:, others]):
+            raise ModelError("an actuator drives a free or ball joint; only hinge and slide joints are supported")
+        self.A = full[:, self.qpos_adr]
         if self.A.shape[0] != self.A.shape[1] or abs(np.linalg.det(self.A)) < 1e-12:
             raise ModelError(
                 f"the actuators' transmissions give a {self.A.shape[0]}x{self.A.shape[1]} map "
@@ -123,6 +132,7 @@ class RobotModel:
     def coord_names(self) -> list[str]:
         return [f"q{i}" for i in range(self.n)]
 
+    # These map between q and the robot's entries of qpos / qvel (qpos[qpos_adr], qfrc[dof_adr]).
     def q_to_qpos(self, q: np.ndarray) -> np.ndarray:
         return np.asarray(q, dtype=float) @ self.Ainv.T
 
@@ -146,7 +156,7 @@ class RobotModel:
 
     def _at(self, q_row: np.ndarray) -> mujoco.MjData:
         d = self._data
-        d.qpos[:] = self.Ainv @ q_row
+        d.qpos[self.qpos_adr] = self.Ainv @ q_row
         d.qvel[:] = 0.0
         return d
 
@@ -170,7 +180,7 @@ class RobotModel:
             mujoco.mj_kinematics(self.model, d)
             mujoco.mj_comPos(self.model, d)
             mujoco.mj_jacSite(self.model, d, jacp, None, self.site_id)
-            out[b] = jacp @ self.Ainv
+            out[b] = jacp[:, self.dof_adr] @ self.Ainv
         return out[0] if single else out
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
@@ -180,7 +190,7 @@ class RobotModel:
         for b, row in enumerate(q):
             d = self._at(row)
             mujoco.mj_forward(self.model, d)
-            out[b] = self.Ainv.T @ d.qfrc_bias
+            out[b] = self.Ainv.T @ d.qfrc_bias[self.dof_adr]
         return out[0] if single else out
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
@@ -192,7 +202,7 @@ class RobotModel:
             d = self._at(row)
             mujoco.mj_forward(self.model, d)
             mujoco.mj_fullM(self.model, d, full)
-            out[b] = self.Ainv.T @ full @ self.Ainv
+            out[b] = self.Ainv.T @ full[np.ix_(self.dof_adr, self.dof_adr)] @ self.Ainv
         return out[0] if single else out
 
     def task_terms(self, q_row: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -202,7 +212,7 @@ class RobotModel:
         gravity torque from recursive Newton-Euler at zero velocity (no full mj_forward).
         """
         m, d = self.model, self._data
-        d.qpos[:] = self.Ainv @ q_row
+        d.qpos[self.qpos_adr] = self.Ainv @ q_row
         d.qvel[:] = 0.0
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
@@ -211,4 +221,5 @@ class RobotModel:
         mujoco.mj_jacSite(m, d, jacp, None, self.site_id)
         bias = np.empty(m.nv)
         mujoco.mj_rne(m, d, 0, bias)
-        return d.site_xpos[self.site_id].copy(), jacp @ self.Ainv, self.Ainv.T @ bias
+        return (d.site_xpos[self.site_id].copy(), jacp[:, self.dof_adr] @ self.Ainv,
+                self.Ainv.T @ bias[self.dof_adr])

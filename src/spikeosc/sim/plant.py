@@ -169,7 +169,7 @@ class Plant:
             damping = cfg.damping[i] if cfg.damping_on else 0.0
             friction = mean_friction[i] if cfg.friction_on else 0.0
             if m.nu == 0 or int(m.actuator_trntype[i]) == int(mujoco.mjtTrn.mjTRN_JOINT):
-                j = i if m.nu == 0 else m.actuator_trnid[i, 0]
+                j = robot.joint_ids[i] if m.nu == 0 else m.actuator_trnid[i, 0]
                 dof = m.jnt_dofadr[j]
                 m.dof_damping[dof] = damping
                 m.dof_frictionloss[dof] = friction
@@ -185,8 +185,8 @@ class Plant:
         qdot = np.zeros_like(q) if qdot is None else np.broadcast_to(qdot, q.shape)
         for b, d in enumerate(self.data):
             mujoco.mj_resetData(self.model, d)
-            d.qpos[:] = self.robot.Ainv @ q[b]
-            d.qvel[:] = self.robot.Ainv @ qdot[b]
+            d.qpos[self.robot.qpos_adr] = self.robot.Ainv @ q[b]
+            d.qvel[self.robot.dof_adr] = self.robot.Ainv @ qdot[b]
             mujoco.mj_forward(self.model, d)
         self.time = 0.0
         self._fault_rng = np.random.default_rng(self.config.fault_seed)
@@ -200,14 +200,14 @@ class Plant:
         """True coordinates (B, n), for logging and metrics; controllers see `Measurement`."""
         out = np.empty((self.batch, self.robot.n))
         for b, d in enumerate(self.data):
-            out[b] = self.robot.A @ d.qpos
+            out[b] = self.robot.A @ d.qpos[self.robot.qpos_adr]
         return out
 
     @property
     def qdot(self) -> np.ndarray:
         out = np.empty((self.batch, self.robot.n))
         for b, d in enumerate(self.data):
-            out[b] = self.robot.A @ d.qvel
+            out[b] = self.robot.A @ d.qvel[self.robot.dof_adr]
         return out
 
     def _quantize(self, q: np.ndarray) -> np.ndarray:
@@ -234,19 +234,20 @@ class Plant:
             raise ValueError(f"non-finite torque command {tau_cmd.tolist()} sent to the plant")
         tau = self.delivered_torque(tau_cmd)
         A, cfg, m = self.robot.A, self.config, self.model
+        dof = self.robot.dof_adr
         qfrc_act = None if m.nu else self.robot.tau_to_qfrc(tau)
         gear = m.actuator_gear[:, 0] if m.nu else None
         for b, d in enumerate(self.data):
             if m.nu:
                 d.ctrl[:] = tau[b] / gear
             else:
-                d.qfrc_applied[:] = qfrc_act[b]
+                d.qfrc_applied[dof] = qfrc_act[b]
             if cfg.friction_on and np.any(self._delta):
                 # The asymmetric friction part is smooth in velocity, so holding it over one
                 # control period (like the command) is accurate and keeps the substeps in C.
-                v = A @ d.qvel
+                v = A @ d.qvel[dof]
                 extra = A.T @ (-self._delta * (1.0 - np.exp(-np.abs(v) / cfg.friction_v_scale)))
-                d.qfrc_applied[:] = extra if m.nu else qfrc_act[b] + extra
+                d.qfrc_applied[dof] = extra if m.nu else qfrc_act[b] + extra
             mujoco.mj_step(m, d, self.substeps)
         self.time += cfg.control_period
         return self._measure()
