@@ -1,0 +1,208 @@
+"""compile_controller: a factorization in, a CompiledController (every pool built) out."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import numpy as np
+import sympy
+
+import spikeosc
+from spikeosc.nef.compiled import CompiledController, CompiledPool
+from spikeosc.nef.encoders import basis_pursuit_select, random_encoders
+from spikeosc.nef.neurons import MODELS
+from spikeosc.nef.solvers import LstsqL2, choose_reg
+from spikeosc.nef.tuning import (DEFAULT_DT, DEFAULT_SETTLE, DEFAULT_WINDOW, mesh,
+                                 response_matrix)
+
+ENCODER_METHODS = ("basis-pursuit", "random")
+TUNING_METHODS = ("measured", "analytic")
+
+
+def _lambdify(domain: tuple[str, ...], exprs) -> Callable[[np.ndarray], np.ndarray]:
+    """Vectorized f(X (P, d) raw units) -> (P, n_out) for sympy expressions over `domain`."""
+    exprs = [sympy.sympify(e) for e in exprs]
+    by_name = {}
+    for e in exprs:
+        for s in e.free_symbols:
+            by_name[s.name] = s
+    unknown = sorted(set(by_name) - set(domain))
+    if unknown:
+        raise ValueError(f"sub-function uses {unknown}, which are not in the pool domain {list(domain)}")
+    syms = [by_name.get(n, sympy.Symbol(n)) for n in domain]
+    fns = [sympy.lambdify(syms, e, modules="numpy") for e in exprs]
+
+    def f(X: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(X)
+        cols = [X[:, k] for k in range(X.shape[1])]
+        return np.stack([np.broadcast_to(np.asarray(fn(*cols), dtype=float), (X.shape[0],))
+                         for fn in fns], axis=1)
+
+    return f
+
+
+def _pool_fields(pool) -> tuple[tuple[str, ...], np.ndarray, np.ndarray, tuple[str, ...], list, np.ndarray]:
+    domain = tuple(pool.domain)
+    lo = np.array([float(pool.ranges[v][0]) for v in domain])
+    hi = np.array([float(pool.ranges[v][1]) for v in domain])
+    outputs = tuple(pool.functions)
+    exprs = [pool.functions[o] for o in outputs]
+    fr = np.array([[float(pool.function_ranges[o][0]), float(pool.function_ranges[o][1])]
+                   for o in outputs]) if outputs else np.zeros((0, 2))
+    return domain, lo, hi, outputs, exprs, fr
+
+
+def decode_error_pct(Y_hat: np.ndarray, Y: np.ndarray, function_ranges: np.ndarray) -> np.ndarray:
+    """RMSE per output as a percentage of the output's range."""
+    width = function_ranges[:, 1] - function_ranges[:, 0]
+    width = np.where(width > 0, width, np.ptp(Y, axis=0))
+    width = np.where(width > 0, width, 1.0)
+    return 100.0 * np.sqrt(np.mean((Y_hat - Y) ** 2, axis=0)) / width
+
+
+def compile_pool(pool, *, neurons: int = 256, neuron: str = "qif", encoders: str = "basis-pursuit",
+                 tuning: str = "measured", rng: np.random.Generator, n_mesh: int = 10,
+                 reg: float | None = None, candidates: int = 4, n_test: int = 300,
+                 neuron_config: dict | None = None, tuning_kwargs: dict | None = None) -> CompiledPool:
+    """Build one pool; the steps are those of `compile_controller`."""
+    if neuron not in MODELS:
+        raise ValueError(f"unknown neuron {neuron!r}; expected one of {', '.join(MODELS)}")
+    if encoders not in ENCODER_METHODS:
+        raise ValueError(f"unknown encoders {encoders!r}; expected one of {', '.join(ENCODER_METHODS)}")
+    if tuning not in TUNING_METHODS:
+        raise ValueError(f"unknown tuning {tuning!r}; expected one of {', '.join(TUNING_METHODS)}")
+    if neurons < 1:
+        raise ValueError(f"neurons must be at least 1, got {neurons}")
+    model = MODELS[neuron](**(neuron_config or {}))
+    tk = dict(tuning_kwargs or {})
+    domain, lo, hi, outputs, exprs, fr = _pool_fields(pool)
+    d = len(domain)
+    f = _lambdify(domain, exprs)
+
+    def raw(s):
+        return lo + (s + 1.0) * 0.5 * (hi - lo)
+
+    t0 = time.perf_counter()
+    S = mesh(d, n_mesh)
+    Y = f(raw(S))
+
+    # neurons: mismatch draws and encoders, chosen from candidates by basis pursuit if asked
+    if encoders == "basis-pursuit":
+        M = max(int(candidates) * neurons, neurons)
+        cand = model.sample(M, rng)
+        E = random_encoders(M, d, rng)
+        # screening uses closed-form rates: it ranks candidates, the kept ones are measured below
+        A_c = response_matrix(model, cand, E, S, tuning="analytic")
+        keep, _ = basis_pursuit_select(A_c, Y, neurons)
+        params = {k: v[keep].copy() for k, v in cand.items()}
+        E = E[keep].copy()
+    else:
+        params = model.sample(neurons, rng)
+        E = random_encoders(neurons, d, rng)
+    t_select = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    seeds = rng.integers(0, 2**62, size=2)
+    A = response_matrix(model, params, E, S, tuning=tuning, seed=int(seeds[0]), **tk)
+    t_tune = time.perf_counter() - t1
+
+    reg_errs = None
+    if reg is None:
+        reg, reg_errs = choose_reg(A, Y, rng=rng)
+    dec = LstsqL2(reg=reg)(A, Y)
+
+    # held-out error: random points inside the domain, rates measured the same way
+    t2 = time.perf_counter()
+    S_test = rng.uniform(-1.0, 1.0, size=(n_test, d))
+    A_test = response_matrix(model, params, E, S_test, tuning=tuning, seed=int(seeds[1]), **tk)
+    t_test = time.perf_counter() - t2
+    err = decode_error_pct(A_test @ dec, f(raw(S_test)), fr)
+
+    silent = int(np.sum(~np.any(A > 0, axis=0)))
+    info = {
+        "reg": float(reg),
+        "reg_validation": None if reg_errs is None else [float(e) for e in reg_errs],
+        "silent": silent,
+        "encoders": encoders,
+        "tuning": tuning,
+        "n_test": int(n_test),
+        "time_select_s": t_select,
+        "time_tuning_s": t_tune,
+        "time_test_s": t_test,
+        "train_error": [float(e) for e in decode_error_pct(A @ dec, Y, fr)],
+    }
+    return CompiledPool(domain=domain, lo=lo, hi=hi, outputs=outputs,
+                        functions=tuple(str(e) for e in exprs), function_ranges=fr, encoders=E,
+                        neuron=neuron, neuron_config=model.config(), params=params, decoders=dec,
+                        mesh=S, rates=A, decode_error=err, info=info)
+
+
+def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
+                       encoders: str = "basis-pursuit", tuning: str = "measured", seed: int = 0,
+                       n_mesh: int = 10, *, reg: float | None = None, candidates: int = 4,
+                       n_test: int = 300, neuron_config: dict | None = None,
+                       tuning_dt: float = DEFAULT_DT, t_settle: float = DEFAULT_SETTLE,
+                       t_window: float = DEFAULT_WINDOW, input_mode: str = "deterministic",
+                       progress: Callable[[int, int], None] | None = None) -> CompiledController:
+    """Compile every pool of `factorization` into spiking neurons.
+
+    Steps, per pool, in order (each pool draws from its own stream, seeded by (seed, pool)):
+      1. Scale the pool's inputs to [-1, 1] by their ranges; lay an n_mesh^d mesh over the cube
+         and evaluate the sub-functions there (the regression targets).
+      2. Draw the neurons' mismatch (gains/biases for LIF; bias, synaptic weights and time
+         constants for the Neurogrid QIF) and their encoders: `random` unit vectors, or
+         `basis-pursuit`, which draws `candidates` * neurons candidates, ranks them with a
+         group lasso on their closed-form rates and keeps the best `neurons`.
+      3. Measure the response matrix A on the mesh (`measured`: spiking neurons driven through
+         the encoder-FPGA spike path, settle then count; `analytic`: closed-form rates).
+      4. Choose the ridge `reg` (fraction of the max rate) by 5-fold validation on the mesh,
+         unless given, and solve the L2 decoders on A.
+      5. Score: measure the rates at n_test random points inside the domain the same way and
+         report the RMSE of each decoded sub-function as a % of its range.
+    """
+    if not factorization.pools:
+        raise ValueError("the factorization has no pools")
+    t0 = time.perf_counter()
+    tk = {}
+    if tuning == "measured":
+        tk = {"dt": tuning_dt, "t_settle": t_settle, "t_window": t_window}
+        if neuron == "qif":
+            tk["input_mode"] = input_mode
+    pools = []
+    n = len(factorization.pools)
+    for i, pool in enumerate(factorization.pools):
+        rng = np.random.default_rng([int(seed), i])
+        pools.append(compile_pool(pool, neurons=neurons, neuron=neuron, encoders=encoders,
+                                  tuning=tuning, rng=rng, n_mesh=n_mesh, reg=reg,
+                                  candidates=candidates, n_test=n_test,
+                                  neuron_config=neuron_config, tuning_kwargs=tk))
+        if progress is not None:
+            progress(i + 1, n)
+    settings = {
+        "neurons": int(neurons), "neuron": neuron, "encoders": encoders, "tuning": tuning,
+        "n_mesh": int(n_mesh), "reg": reg, "candidates": int(candidates), "n_test": int(n_test),
+        "neuron_config": neuron_config or {}, "tuning_dt": tuning_dt, "t_settle": t_settle,
+        "t_window": t_window, "input_mode": input_mode,
+        "max_dim": int(getattr(factorization, "max_dim", 0) or 0),
+    }
+    return CompiledController(
+        robot=str(factorization.robot), inputs=tuple(factorization.inputs),
+        outputs=tuple(factorization.outputs), pools=pools, settings=settings, seed=int(seed),
+        version=spikeosc.__version__, build_time_s=time.perf_counter() - t0,
+    )
+
+
+def build_neurobot(neurons: int = 256, neuron: str = "qif", encoders: str = "basis-pursuit",
+                   tuning: str = "measured", seed: int = 0, **kwargs) -> CompiledController:
+    """Factor the built-in Neurobot (paper ranges) and compile it."""
+    from spikeosc.factor import factor_robot
+    from spikeosc.robots import RobotModel
+
+    fac = factor_robot(RobotModel.builtin("neurobot"))
+    return compile_controller(fac, neurons=neurons, neuron=neuron, encoders=encoders,
+                              tuning=tuning, seed=seed, **kwargs)
+
+
+__all__ = ["compile_controller", "compile_pool", "build_neurobot", "decode_error_pct"]
+

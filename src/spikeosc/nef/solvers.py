@@ -1,0 +1,73 @@
+"""Decoder solvers: d = argmin ||A d - y||^2 + lambda ||d||^2 (the paper's eq. 3).
+
+Regularization is stated as in Nengo: `reg` is the noise level as a fraction of the largest
+firing rate in A, and the ridge term is lambda = n_points * (reg * max(A))^2. That makes one
+`reg` value mean the same thing whatever the number of points or the rate scale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+DEFAULT_REGS = (3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1)
+
+
+def ridge_lambda(A: np.ndarray, reg: float) -> float:
+    """The ridge weight lambda for noise level `reg` (fraction of max rate)."""
+    return A.shape[0] * (reg * float(np.max(A))) ** 2
+
+
+@dataclass(frozen=True)
+class LstsqL2:
+    """Regularized least squares through the normal equations (Cholesky), called as solver(A, Y)."""
+
+    reg: float = 0.1
+
+    def __call__(self, A: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        A = np.asarray(A, dtype=float)
+        Y = np.asarray(Y, dtype=float)
+        G = A.T @ A
+        G[np.diag_indices_from(G)] += ridge_lambda(A, self.reg)
+        try:
+            return scipy.linalg.cho_solve(scipy.linalg.cho_factor(G, lower=False), A.T @ Y)
+        except np.linalg.LinAlgError:
+            # all-silent pools make G singular at reg = 0; lstsq still gives the minimum-norm fit
+            return np.linalg.lstsq(G, A.T @ Y, rcond=None)[0]
+
+
+def choose_reg(A: np.ndarray, Y: np.ndarray, regs=DEFAULT_REGS, folds: int = 5,
+               rng: np.random.Generator | None = None) -> tuple[float, np.ndarray]:
+    """Pick `reg` by k-fold validation on held-out rows of (A, Y); returns (reg, mean errors).
+
+    The error per fold is the RMSE over all outputs after scaling each output by its range, so
+    outputs of different size count equally.
+    """
+    rng = rng or np.random.default_rng(0)
+    A = np.asarray(A, dtype=float)
+    Y = np.asarray(Y, dtype=float)
+    scale = np.ptp(Y, axis=0)
+    scale[scale == 0] = 1.0
+    Ys = Y / scale
+    idx = rng.permutation(A.shape[0])
+    parts = np.array_split(idx, folds)
+    errs = np.zeros(len(regs))
+    for k in range(folds):
+        test = parts[k]
+        train = np.concatenate([parts[j] for j in range(folds) if j != k])
+        At, Yt = A[train], Ys[train]
+        G = At.T @ At
+        b = At.T @ Yt
+        amax = float(np.max(At)) if At.size else 0.0
+        for r, reg in enumerate(regs):
+            Gr = G.copy()
+            Gr[np.diag_indices_from(Gr)] += At.shape[0] * (reg * amax) ** 2
+            try:
+                d = scipy.linalg.cho_solve(scipy.linalg.cho_factor(Gr), b)
+            except np.linalg.LinAlgError:
+                d = np.linalg.lstsq(Gr, b, rcond=None)[0]
+            errs[r] += np.sqrt(np.mean((A[test] @ d - Ys[test]) ** 2))
+    errs /= folds
+    return float(regs[int(np.argmin(errs))]), errs
