@@ -1,0 +1,140 @@
+"""`spikeosc build` (compile a controller into a file) and `spikeosc inspect` (summarize one)."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from spikeosc.cli import UserError, app
+from spikeosc.commands.common import load_robot, progress_bar
+
+NEURONS = ("qif", "lif")
+ENCODERS = ("basis-pursuit", "random")
+TUNINGS = ("measured", "analytic")
+INPUT_MODES = ("deterministic", "poisson")
+
+
+def _console() -> Console:
+    c = Console()
+    return c if c.is_terminal else Console(width=200)
+
+
+def summary_table(ctrl) -> Table:
+    t = Table(title=f"{ctrl.robot}: {len(ctrl.pools)} pools, {ctrl.n_neurons} {ctrl.pools[0].neuron if ctrl.pools else ''} neurons "
+                    f"({ctrl.settings.get('encoders')}, {ctrl.settings.get('tuning')} tuning, seed {ctrl.seed})")
+    t.add_column("pool", justify="right")
+    t.add_column("domain")
+    t.add_column("neurons", justify="right")
+    t.add_column("silent", justify="right")
+    t.add_column("reg", justify="right")
+    for o in ctrl.outputs:
+        t.add_column(f"{o} err %", justify="right")
+    for i, p in enumerate(ctrl.pools):
+        errs = {o: f"{e:.2f}" for o, e in zip(p.outputs, p.decode_error)}
+        t.add_row(str(i), "{" + ", ".join(p.domain) + "}", str(p.n_neurons), str(int(p.silent().sum())),
+                  f"{p.info.get('reg', float('nan')):.0e}", *[errs.get(o, "-") for o in ctrl.outputs])
+    return t
+
+
+@app.command()
+def build(
+    robot: str = typer.Option(None, help="built-in robot (default neurobot)"),
+    model: Path = typer.Option(None, help="an MJCF file instead of a built-in robot"),
+    site: str = typer.Option(None, help="end-effector site name in the model"),
+    neurons: int = typer.Option(256, help="neurons per pool"),
+    neuron: str = typer.Option("qif", help="neuron model: qif (Neurogrid) or lif"),
+    encoders: str = typer.Option("basis-pursuit", help="encoder choice: basis-pursuit or random"),
+    tuning: str = typer.Option("measured", help="response matrix: measured (spiking) or analytic"),
+    seed: int = typer.Option(0, help="seed of every random draw"),
+    out: Path = typer.Option(Path("controller.npz"), help="compiled controller file to write"),
+    n_mesh: int = typer.Option(10, "--n-mesh", help="mesh points per input"),
+    reg: float = typer.Option(None, help="ridge as a fraction of the max rate (default: validated)"),
+    input_mode: str = typer.Option("deterministic", "--input-mode", help="encoder FPGA spikes: deterministic or poisson"),
+    max_dim: int = typer.Option(3, "--max-dim", help="largest pool dimension of the factorization"),
+    joint_range: float = typer.Option(30.0, "--joint-range", help="each q ranges over +-DEG degrees"),
+    force_range: float = typer.Option(5.5, "--force-range", help="each f ranges over +-N newtons"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress bar or table"),
+) -> None:
+    """Compile the robot's task-space controller into spiking neuron pools, written to one file."""
+    from spikeosc.factor import FactorizationError, factor_robot
+    from spikeosc.nef.compile import compile_controller
+
+    for name, value, allowed in (("--neuron", neuron, NEURONS), ("--encoders", encoders, ENCODERS),
+                                 ("--tuning", tuning, TUNINGS), ("--input-mode", input_mode, INPUT_MODES)):
+        if value not in allowed:
+            raise UserError(f"{name} {value!r} is not one of {', '.join(allowed)}")
+    if neurons < 1:
+        raise UserError(f"--neurons must be at least 1, got {neurons}")
+    if n_mesh < 2:
+        raise UserError(f"--n-mesh must be at least 2, got {n_mesh}")
+    if reg is not None and not (reg >= 0 and math.isfinite(reg)):
+        raise UserError(f"--reg must be a non-negative number, got {reg}")
+    if seed < 0:
+        raise UserError(f"--seed must be non-negative, got {seed}")
+    if out.exists() and out.is_dir():
+        raise UserError(f"--out {str(out)!r} is a directory; expected a file path")
+    rm = load_robot(robot, model, site)
+    t0 = time.perf_counter()
+    try:
+        fz = factor_robot(rm, max_dim=max_dim, joint_range_deg=joint_range, force_range=force_range,
+                          n_mesh=n_mesh)
+    except FactorizationError as exc:
+        raise UserError(str(exc)) from None
+    t_factor = time.perf_counter() - t0
+    if not fz.pools:
+        raise UserError(f"the control law of {rm.name!r} has no pools to compile")
+    with progress_bar("compiling pools", len(fz.pools), enabled=not quiet) as update:
+        ctrl = compile_controller(fz, neurons=neurons, neuron=neuron, encoders=encoders,
+                                  tuning=tuning, seed=seed, n_mesh=n_mesh, reg=reg,
+                                  input_mode=input_mode, progress=update)
+    ctrl.settings["factor_time_s"] = t_factor
+    ctrl.settings.update({"max_dim": max_dim, "joint_range_deg": joint_range, "force_range": force_range})
+    ctrl.build_time_s += t_factor
+    path = ctrl.save(out)
+    if not quiet:
+        _console().print(summary_table(ctrl))
+    t_tune = sum(p.info.get("time_tuning_s", 0.0) for p in ctrl.pools)
+    typer.echo(f"wrote {path} ({ctrl.n_neurons} neurons, build {ctrl.build_time_s:.2f} s, "
+               f"tuning {t_tune:.2f} s)")
+
+
+@app.command()
+def inspect(
+    file: Path = typer.Argument(..., help="compiled controller (.npz) from `spikeosc build`"),
+    pool: int = typer.Option(None, help="pool for the Fig. 3 panels (default: the (q0, q2, f0) pool)"),
+    out: Path = typer.Option(None, help="folder to write the Fig. 3 PNG into"),
+    output: str = typer.Option(None, help="which of the pool's outputs to plot (default its first)"),
+) -> None:
+    """Summarize a compiled controller; with --out, draw the paper's Fig. 3 for one pool."""
+    from spikeosc.nef.compiled import CompiledController, CompiledFileError
+
+    try:
+        ctrl = CompiledController.load(file)
+    except CompiledFileError as exc:
+        raise UserError(str(exc)) from None
+    _console().print(summary_table(ctrl))
+    typer.echo(f"version {ctrl.version}, seed {ctrl.seed}, build {ctrl.build_time_s:.2f} s, "
+               f"settings {ctrl.settings}")
+    if pool is not None and not 0 <= pool < len(ctrl.pools):
+        raise UserError(f"--pool {pool} is out of range; the controller has pools 0..{len(ctrl.pools) - 1}")
+    if out is None:
+        return
+    if pool is None:
+        pool = next((i for i, p in enumerate(ctrl.pools) if set(p.domain) == {"q0", "q2", "f0"}), 0)
+    p = ctrl.pools[pool]
+    j = 0
+    if output is not None:
+        if output not in p.outputs:
+            raise UserError(f"--output {output!r} is not an output of pool {pool}; it has {', '.join(p.outputs)}")
+        j = p.outputs.index(output)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {str(out)!r} is a file; expected a folder")
+    from spikeosc.nef.figures import fig3
+
+    path = fig3(p, out / f"fig3_pool{pool}_{p.outputs[j]}.png", output=j, settings=ctrl.settings)
+    typer.echo(f"wrote {path}")
