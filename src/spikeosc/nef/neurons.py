@@ -352,10 +352,11 @@ class NeurogridQIF:
       tau_e, tau_i  synaptic time constants [s], default 5 ms, sigma_tau
       x0        bias [1] (rheobase is 0.5), default median 0.6, sigma_x0 = 1.3, so about a
                 third of the neurons are below rheobase at zero drive
-      g_e_max, g_i_max  mean conductance at input rate r_max [leak units], default 1.5 each,
-                sigma_g = 0.8; the weights are w = g_max / r_max [s]
-      e_e, e_i  reversal potentials [1], default 3 and -1 (same for every neuron); the low
-                excitatory reversal makes excitation shunt and saturate, as a conductance does
+      g_e_max, g_i_max  mean conductance at input rate r_max [leak units], default 0.5 and
+                1.5, sigma_g = 0.8; the weights are w = g_max / r_max [s]
+      e_e, e_i  reversal potentials [1], default 6 and -1 (same for every neuron). Excitation
+                saturates (and, for conductances far above the defaults, blocks) as a
+                conductance does; at these values tuning stays monotone for > 99% of neurons
       x_reset, x_th  reset and spike threshold [1], default 0 and 20
       r_max     the encoder FPGA's maximum input spike rate [Hz], default 1000 Hz
 
@@ -367,9 +368,9 @@ class NeurogridQIF:
     tau_e: float = 0.005
     tau_i: float = 0.005
     x0: float = 0.6
-    g_e_max: float = 1.5
+    g_e_max: float = 0.5
     g_i_max: float = 1.5
-    e_e: float = 3.0
+    e_e: float = 6.0
     e_i: float = -1.0
     x_reset: float = 0.0
     x_th: float = 20.0
@@ -423,7 +424,7 @@ class NeurogridQIF:
     def state_init(self, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         # start between reset and the unstable region so the first spikes are not synchronous
         return {
-            "x": rng.uniform(self.x_reset, 2.0, size=n),
+            "x": self.x_reset + rng.uniform(0.0, 2.0, size=n),
             "ge": np.zeros(n),
             "gi": np.zeros(n),
             "refr": np.zeros(n),
