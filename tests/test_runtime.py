@@ -226,3 +226,47 @@ def test_bad_parameters_are_rejected_with_a_clear_message(lif_compiled):
         ctrl(np.zeros((3, 3)), np.zeros((3, 3)))
     with pytest.raises(RuntimeError, match="record"):
         ctrl.last_spikes()
+
+
+@pytest.mark.parametrize("model", ["lif", "qif"])
+def test_fast_neuron_kernels_equal_the_reference_kernels(model):
+    """The runtime's hoisted-constant kernels give the NEF module's spikes and states.
+
+    LIF is bitwise equal; QIF's closed-form voltage can differ in the last bits (LLVM schedules
+    the inlined tan/atan expression differently), so its states (after 2000 steps of amplification) are compared to 1e-6 relative,
+    its spikes exactly.
+    """
+    from spikeosc.nef import neurons
+    from spikeosc.runtime import fastneurons
+
+    rng = np.random.default_rng(11)
+    N, dt = 300, 2.5e-4
+    m = LIF() if model == "lif" else NeurogridQIF()
+    params = m.sample(N, rng)
+    kp = m.kernel_params(params)
+    a = m.state_init(N, rng)
+    b = {k: v.copy() for k, v in a.items()}
+    sa, sb = np.zeros(N), np.zeros(N)
+    if model == "lif":
+        C = fastneurons.lif_constants(np.vstack(kp), dt)
+        J = m.current(rng.uniform(-1, 1, N), params)
+    else:
+        C = fastneurons.qif_constants(np.vstack(kp), dt)
+    total = 0.0
+    for k in range(2000):
+        if model == "lif":
+            neurons.lif_step(a["v"], a["refr"], J, *kp, dt, sa)
+            fastneurons.lif_step_fast(b["v"], b["refr"], J, C[0], C[1], C[2], dt, sb)
+        else:
+            ne = (rng.random(N) < 0.2).astype(float)
+            ni = (rng.random(N) < 0.1).astype(float)
+            neurons.qif_step(a["x"], a["ge"], a["gi"], a["refr"], ne, ni, *kp, dt, sa)
+            fastneurons.qif_step_fast(b["x"], b["ge"], b["gi"], b["refr"], ne, ni, C, dt, sb)
+        np.testing.assert_array_equal(sa, sb)
+        total += sa.sum()
+    for key in a:
+        if model == "lif":
+            np.testing.assert_array_equal(a[key], b[key])
+        else:
+            np.testing.assert_allclose(a[key], b[key], rtol=1e-6, atol=1e-9)
+    assert total > 100

@@ -18,7 +18,7 @@ import re
 
 import numpy as np
 
-from spikeosc.runtime import kernels
+from spikeosc.runtime import fastneurons, kernels
 from spikeosc.signal import decoding, encoding, filters, transport
 
 # Defaults (seconds). See the NeuralController docstring for why.
@@ -190,13 +190,17 @@ class NeuralController:
             stream_torque += [_torque_index(o, self.outputs) for o in pool.outputs]
         self._in_idx, self._in_dim = in_idx, np.array(dims, dtype=np.int64)
         self._lo, self._inv_half = lo, inv_half
-        self._enc, self._g, self._c = np.ascontiguousarray(enc), g, c
-        self._P = np.ascontiguousarray(np.hstack(kp_rows))
+        self._enc, self._g, self._c = np.ascontiguousarray(enc.T), g, c  # (dmax, N)
+        kp = np.ascontiguousarray(np.hstack(kp_rows))
+        self._P = (fastneurons.lif_constants(kp, self.dt) if self.model_name == "lif"
+                   else fastneurons.qif_constants(kp, self.dt))
         self.table = decoding.build_table([np.asarray(pl.decoders, dtype=float) for pl in pools],
                                           self.decode_mode)
         self._stream_torque = np.array(stream_torque, dtype=np.int64)
         self._delays = self.transport.delays()
         self.n_pools = P
+        # inputs are (q..., f...): the leading names that are not forces are joint coordinates
+        self._n_q = sum(1 for name in self.inputs if not name.startswith("f"))
         self.pool_dims = tuple(dims)
 
     def _initial_states(self) -> np.ndarray:
@@ -238,6 +242,20 @@ class NeuralController:
         self.spike_counts = np.zeros(B)
         self.steps = 0
         self._k = 0
+        t = self.table
+        self._net = kernels.make_net(dict(
+            model=kernels.MODEL_CODE[self.model_name], input_mode=kernels.INPUT_CODE[self.input_mode],
+            u=self._u, in_idx=self._in_idx, in_dim=self._in_dim, lo=self._lo,
+            inv_half_span=self._inv_half, s=self._s, sat=self.saturation_counts, nan=self.nan_counts,
+            bad_steps=self.bad_input_steps, enc=self._enc, neuron_pool=t.neuron_pool,
+            pool_start=np.array(self.pool_offsets, dtype=np.int64), g=self._g,
+            c=self._c, S=self._S, D=self._D, P=self._P, enc_rng=self._enc_rng, dt=self.dt,
+            n_sub=self.n_sub, spiked=self._spiked, dec_mode=t.mode, stream_start=t.stream_start,
+            n_out=t.n_out, weight=t.weight, mag=t.mag, rng=self._rng, ring=self._ring,
+            delays=self._delays, k=0, play=self._play, a_filt=self._a_filt, xf=self._xf,
+            scale=t.scale, stream_torque=self._stream_torque, torque=self._torque,
+            record=self.record, raster=self._raster, spike_count=self.spike_counts,
+            parallel=self.parallel))
 
     # ------------------------------------------------------------------------------ step
     def __call__(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -248,27 +266,15 @@ class NeuralController:
             q = q[None]
         if f.ndim == 1:
             f = f[None]
-        n_q = len(self.inputs) - f.shape[-1]
-        if q.shape != (self.batch, n_q) or f.shape[0] != self.batch:
+        n_f = len(self.inputs) - self._n_q
+        if q.shape != (self.batch, self._n_q) or f.shape != (self.batch, n_f):
             raise ControllerConfigError(
-                f"q has shape {q.shape} and f {f.shape}; expected ({self.batch}, {n_q}) and ({self.batch}, 3)")
-        u = self._u
-        u[:, :n_q] = q
-        u[:, n_q:] = f
-        kern = kernels.control_period_parallel if self.parallel else kernels.control_period_serial
-        t = self.table
-        kern(kernels.MODEL_CODE[self.model_name], kernels.INPUT_CODE[self.input_mode], u,
-             self._in_idx, self._in_dim, self._lo, self._inv_half, self._s,
-             self.saturation_counts, self.nan_counts, self.bad_input_steps,
-             self._enc, t.neuron_pool, self._g, self._c, self._S, self._D, self._P, self._enc_rng,
-             self.dt, self.n_sub, self._spiked, t.mode, t.stream_start, t.n_out, t.weight,
-             t.mag, self._rng, self._ring, self._delays, self._k, self._play, self._a_filt,
-             self._xf, t.scale, self._stream_torque, self._torque, self.record, self._raster,
-             self.spike_counts)
+                f"q has shape {q.shape} and f {f.shape}; expected ({self.batch}, {self._n_q}) "
+                f"and ({self.batch}, {n_f})")
+        kernels.run_period(self._net, q, f)
         self._k += self.n_sub
         self.steps += 1
         return self._torque.copy()
-
     step = __call__
 
     # ------------------------------------------------------------------------------ readouts

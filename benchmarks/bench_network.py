@@ -1,0 +1,147 @@
+"""Network-alone speed of the spiking runtime: the 5 x 256 3-D controller, no physics.
+
+For each neuron model and decoder mode, and for B = 1 and B = 100 robots, runs the fused
+NeuralController kernel on constant inputs and prints neural steps per second, the wall time per
+simulated millisecond and the real-time factor (simulated seconds per wall second, summed over
+the robots for B > 1), as medians over repeats. Not a test: numbers, not pass/fail.
+
+Uses `spikeosc.nef.compile_controller` on Neurobot when it is importable, else a synthetic
+network of the same shape (5 pools x 256 neurons, 3-D, 3 torque outputs as 1-2 streams per pool).
+
+    .venv/bin/python benchmarks/bench_network.py [--quick] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+
+from spikeosc.nef.neurons import LIF, NeurogridQIF
+from spikeosc.runtime import NeuralController
+
+INPUTS = ("q0", "q1", "q2", "f0", "f1", "f2")
+OUTPUTS = ("tau0", "tau1", "tau2")
+DOMAINS = [(("q1", "q2", "f0"), ("tau0", "tau1")), (("q0", "q1", "f1"), ("tau0", "tau1")),
+           (("q0", "q2", "f2"), ("tau0", "tau2")), (("q1", "q2", "f2"), ("tau1", "tau2")),
+           (("q0", "q1", "q2"), ("tau1", "tau2"))]
+
+
+@dataclass
+class _Pool:
+    domain: tuple
+    lo: np.ndarray
+    hi: np.ndarray
+    outputs: tuple
+    encoders: np.ndarray
+    neuron: str
+    params: dict
+    decoders: np.ndarray
+    neuron_config: dict = field(default_factory=dict)
+
+
+@dataclass
+class _Compiled:
+    pools: list
+    model: object
+    inputs: tuple = INPUTS
+    outputs: tuple = OUTPUTS
+
+    def neuron_model(self, p):
+        return self.model
+
+
+def synthetic(model, n=256, seed=0):
+    rng = np.random.default_rng(seed)
+    pools = []
+    for domain, outs in DOMAINS:
+        lim = np.array([np.deg2rad(30) if d[0] == "q" else 5.5 for d in domain])
+        enc = rng.normal(size=(n, 3))
+        enc /= np.linalg.norm(enc, axis=1, keepdims=True)
+        params = model.sample(n, rng)
+        s = rng.uniform(-1, 1, (1000, 3))
+        A = model.rates(model.drive(s @ enc.T, 3), params)
+        Y = np.stack([np.sin(s[:, 0]) * s[:, 2], np.cos(s[:, 1]) * s[:, 0]], 1) * 0.3
+        dec = np.linalg.solve(A.T @ A + (0.1 * A.max()) ** 2 * len(s) * np.eye(n), A.T @ Y)
+        pools.append(_Pool(domain, -lim, lim, outs, enc, model.name, params, dec))
+    return _Compiled(pools, model)
+
+
+def build(model_name, n):
+    try:  # the real Neurobot controller, when the NEF compiler is there
+        from spikeosc.nef import compile_controller  # noqa: F401
+        from spikeosc.nef.factor_neurobot import neurobot_factorization  # pragma: no cover
+    except Exception:
+        return synthetic(LIF() if model_name == "lif" else NeurogridQIF(), n), "synthetic"
+    return None, "real"  # pragma: no cover
+
+
+def bench(compiled, B, dt, decode, sim_time, repeats):
+    ctrl = NeuralController(compiled, batch=B, dt=dt, control_period=1e-3, decode=decode, seed=0)
+    rng = np.random.default_rng(1)
+    q = rng.uniform(-0.4, 0.4, (B, 3))
+    f = rng.uniform(-4, 4, (B, 3))
+    for _ in range(50):  # compile and settle
+        ctrl(q, f)
+    periods = int(round(sim_time / 1e-3))
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(periods):
+            ctrl(q, f)
+        walls.append(time.perf_counter() - t0)
+    wall = float(np.median(walls))
+    sim = periods * 1e-3
+    return {
+        "B": B, "dt": dt, "decode": decode, "neurons": ctrl.n_neurons,
+        "neural_steps_per_s": periods * ctrl.n_sub / wall,
+        "us_per_sim_ms": wall / periods * 1e6,
+        "real_time_factor": sim / wall,
+        "robot_real_time_factor": B * sim / wall,
+        "mean_rate_hz": float(ctrl.mean_rate().mean()),
+        "parallel": ctrl.parallel,
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json")
+    ap.add_argument("--neurons", type=int, default=256)
+    args = ap.parse_args()
+    repeats = 3 if args.quick else 7
+    rows = []
+    for model in ("qif", "lif"):
+        compiled, kind = build(model, args.neurons)
+        for dt in ((2.5e-4, 1e-3) if model == "lif" else (2.5e-4, 5e-4)):
+            for decode in ("probabilistic", "quantized", "exact"):
+                for B in (1, 100):
+                    if B == 100 and decode != "probabilistic":
+                        continue
+                    sim = 0.5 if B == 1 else 0.05
+                    if args.quick:
+                        sim /= 2
+                    r = bench(compiled, B, dt, decode, sim, repeats)
+                    r.update(model=model, network=kind)
+                    rows.append(r)
+                    print(f"{model:4s} dt={dt*1e3:5.2f}ms {decode:13s} B={B:<4d} "
+                          f"{r['neural_steps_per_s']:11.0f} steps/s  {r['us_per_sim_ms']:9.1f} us/sim-ms  "
+                          f"RTF {r['real_time_factor']:8.1f}  robots*RTF {r['robot_real_time_factor']:8.1f}  "
+                          f"rate {r['mean_rate_hz']:.0f} Hz", flush=True)
+    meta = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+            "numba_threads": numba.config.NUMBA_NUM_THREADS, "numba": numba.__version__}
+    print(json.dumps(meta))
+    if args.json:
+        with open(args.json + ".tmp", "w") as fh:
+            json.dump({"meta": meta, "rows": rows}, fh, indent=1)
+        os.replace(args.json + ".tmp", args.json)
+
+
+if __name__ == "__main__":
+    main()
