@@ -1,0 +1,325 @@
+"""Nengo interop: a compiled controller as a `nengo.Network`, and a controller that runs on Nengo.
+
+    net = to_network(compiled)                 # one Ensemble per pool, our encoders/gains/biases
+    ctrl = NengoController(compiled)           # tau = ctrl(q, f), as NeuralController
+    spec = controller_spec(compiled)           # plain arrays: what `spikeosc export` embeds
+
+Nengo is optional: it is imported inside these functions only, and a missing install is one
+line, ``nengo is not installed; pip install spikeosc[nengo]``.
+
+What is carried over exactly, and what differs from spikeosc's runtime (`NeuralController`):
+  - encoders, per-neuron drive gain and bias (LIF: J = gain (e.s) + bias; QIF: the encoder FPGA
+    rate u = r_max (e.s)/sqrt(d), i.e. gain = r_max/sqrt(d), bias = 0), neuron parameters and
+    decoders are the compiled file's, unchanged; LIF pools are nengo.LIF, Neurogrid QIF pools a
+    custom `nengo_parts.NeurogridQIF` built by Nengo's generic neuron builder;
+  - decoding is the float decoders (the runtime's decode="exact"); the 8-bit probabilistic
+    decoder FPGA and the USB transport are hardware effects with no Nengo counterpart;
+  - Nengo's synapse adds one dt between spikes and the filtered output, so the runtime with
+    latency = dt, usb_period = 0, decode = "exact" is the like-for-like comparison
+    (`matching_runtime_kwargs`);
+  - QIF input spikes use the deterministic encoder FPGA only (input_mode "deterministic").
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+
+NENGO_MISSING = "nengo is not installed; pip install spikeosc[nengo]"
+DEFAULT_FILTER_TAU = 0.01
+
+
+class NengoUnavailable(ImportError):
+    """nengo is not installed."""
+
+
+def _parts():
+    """The nengo-side module, importing nengo on first use."""
+    try:
+        import nengo  # noqa: F401
+    except ImportError:
+        raise NengoUnavailable(NENGO_MISSING) from None
+    from spikeosc.interop import nengo_parts
+
+    return nengo_parts
+
+
+def _torque_index(name: str, outputs: tuple[str, ...]) -> int:
+    if name in outputs:
+        return outputs.index(name)
+    m = re.fullmatch(r"tau(\d+)", name)
+    if m is None:
+        raise ValueError(f"pool output {name!r} is not one of the torques {outputs}")
+    return int(m.group(1))
+
+
+def _affine_drive(model, params: dict, d: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(gain, bias) with the kernel's drive = gain (e.s) + bias, read off the model itself so the
+    Ensemble gets exactly what the runtime computes (LIF current, or QIF input rate in Hz)."""
+
+    def f(es: float) -> np.ndarray:
+        u = model.drive(np.full(n, es), d)
+        return model.current(u, params) if model.name == "lif" else u
+
+    c = np.asarray(f(0.0), dtype=float)
+    g = np.asarray(f(1.0), dtype=float) - c
+    if not np.allclose(f(-0.5), c - 0.5 * g, rtol=1e-9, atol=1e-9):
+        raise ValueError(f"neuron model {model.name!r} has a drive that is not affine in e.s")
+    return g, c
+
+
+def runtime_initial_states(compiled, seed: int) -> list[dict[str, np.ndarray]]:
+    """Per pool, the initial neuron state NeuralController(compiled, seed=seed) gives robot 0,
+    under the Nengo state names, so both simulators can start spike-for-spike alike.
+
+    Mirrors `NeuralController._initial_states` (tests/test_interop_nengo.py checks it does).
+    """
+    from spikeosc.signal import encoding
+
+    child = np.random.SeedSequence([int(seed), 1]).spawn(1)[0]
+    rng = np.random.default_rng(child)
+    out = []
+    for p, pool in enumerate(compiled.pools):
+        model = compiled.neuron_model(p)
+        n = pool.encoders.shape[0]
+        st = model.state_init(n, rng)
+        if model.name == "lif":
+            out.append({"voltage": st["v"], "refractory_time": st["refr"]})
+        else:
+            es = encoding.encoder_state(n, rng)
+            out.append({"voltage": st["x"], "g_exc": st["ge"], "g_inh": st["gi"],
+                        "refractory_time": st["refr"], "phase_exc": es["phase_exc"],
+                        "phase_inh": es["phase_inh"]})
+    return out
+
+
+def _targets(pool, model) -> np.ndarray:
+    """The true sub-functions on the tuning mesh; the decoded ones where they cannot be evaluated."""
+    mesh = np.asarray(pool.mesh, dtype=float)
+    try:
+        from spikeosc.nef.compile import _lambdify
+
+        raw = pool.lo + (mesh + 1.0) * 0.5 * (pool.hi - pool.lo)
+        return _lambdify(tuple(pool.domain), list(pool.functions))(raw)
+    except Exception:  # a function string sympy cannot read: the decoded values stand in
+        rates = getattr(pool, "rates", None)
+        if rates is None:
+            rates = model.rates(model.drive(mesh @ pool.encoders.T, len(pool.domain)), pool.params)
+        return np.asarray(rates, dtype=float) @ pool.decoders
+
+
+def controller_spec(compiled, filter_tau: float = DEFAULT_FILTER_TAU,
+                    initial_state_seed: int | None = None) -> dict:
+    """The plain-array description `nengo_parts.build_network` builds from (no nengo needed).
+
+    initial_state_seed: start every neuron where NeuralController(seed=initial_state_seed) starts
+    robot 0; None lets Nengo draw initial states from the network's seed.
+    """
+    if not (filter_tau >= 0 and math.isfinite(filter_tau)):
+        raise ValueError(f"filter_tau = {filter_tau!r}; expected a non-negative number of seconds")
+    inputs, outputs = tuple(compiled.inputs), tuple(compiled.outputs)
+    init = runtime_initial_states(compiled, initial_state_seed) if initial_state_seed is not None else None
+    pools = []
+    for p, pool in enumerate(compiled.pools):
+        model = compiled.neuron_model(p)
+        enc = np.asarray(pool.encoders, dtype=float)
+        n, d = enc.shape
+        for name in pool.domain:
+            if name not in inputs:
+                raise ValueError(f"pool {p} input {name!r} is not one of {inputs}")
+        gain, bias = _affine_drive(model, pool.params, d, n)
+        entry = {
+            "label": f"pool{p} ({', '.join(pool.domain)})",
+            "input_index": np.array([inputs.index(v) for v in pool.domain], dtype=np.int64),
+            "lo": np.asarray(pool.lo, dtype=float), "hi": np.asarray(pool.hi, dtype=float),
+            "encoders": enc, "gain": gain, "bias": bias, "neuron": model.name,
+            "decoders": np.asarray(pool.decoders, dtype=float),
+            "output_index": np.array([_torque_index(o, outputs) for o in pool.outputs], dtype=np.int64),
+            "eval_points": np.asarray(pool.mesh, dtype=float),
+            "targets": _targets(pool, model),
+            "initial_state": init[p] if init is not None else {},
+        }
+        if model.name == "lif":
+            for k in ("tau_rc", "tau_ref"):
+                v = np.asarray(pool.params[k], dtype=float)
+                if np.ptp(v) > 1e-12 * abs(v[0]):
+                    raise ValueError(f"pool {p} has per-neuron {k} values; nengo.LIF takes one per ensemble")
+                entry[k] = float(v[0])
+        elif model.name == "qif":
+            entry["qif"] = {k: np.asarray(pool.params[k], dtype=float)
+                            for k in model.KERNEL_PARAMS}
+        else:
+            raise ValueError(f"pool {p}: neuron model {model.name!r} has no Nengo counterpart")
+        pools.append(entry)
+    return {"label": f"spikeosc controller ({compiled.robot})" if hasattr(compiled, "robot") else
+            "spikeosc controller", "inputs": list(inputs), "outputs": list(outputs),
+            "filter_tau": float(filter_tau), "pools": pools}
+
+
+def to_network(compiled, filter_tau: float = DEFAULT_FILTER_TAU, seed: int | None = None,
+               initial_state_seed: int | None = None, label: str | None = None):
+    """A nengo.Network computing `compiled`'s torques from raw (q, f*).
+
+    Attributes for wiring and probing: ``net.input`` (Node, size len(inputs), raw q then f*),
+    ``net.output`` (Node, the torques), ``net.ensembles`` (one per pool), ``net.subfunctions``
+    (a Node per pool of its filtered decoded sub-functions), ``net.scaled`` (per pool, its inputs
+    scaled to [-1, 1]), ``net.decode_connections``, ``net.inputs`` / ``net.outputs`` (names).
+    The steps are those of `nengo_parts.build_network`.
+    """
+    parts = _parts()
+    spec = controller_spec(compiled, filter_tau=filter_tau, initial_state_seed=initial_state_seed)
+    return parts.build_network(spec, seed=seed, label=label)
+
+
+def matching_runtime_kwargs(dt: float) -> dict:
+    """NeuralController settings whose signal path is the Nengo network's: float decoders, no
+    USB batching, and one step of latency for Nengo's update-phase synapse."""
+    return {"decode": "exact", "latency": float(dt), "usb_period": 0.0}
+
+
+class NengoController:
+    """A compiled controller stepped by nengo.Simulator, with NeuralController's call shape.
+
+    ``tau = ctrl(q, f)``: q (1, n) measured joint coordinates, f (1, 3) desired task force;
+    each call runs control_period / dt Nengo steps with the inputs held (as abr_control steps
+    a Nengo network once per control step) and returns the filtered torques (1, n).
+
+    Parameters (SI units)
+    ----------
+    compiled : CompiledController
+    dt : float, default 1 ms
+        Nengo's step. LIF pools are exact at any dt (nengo.LIF integrates the voltage exactly and
+        interpolates spike times); for QIF pools keep dt <= the shortest refractory period
+        (one spike per step), e.g. 0.25 ms as in the runtime.
+    control_period : float, default 1 ms
+        time per call; a whole number of dt.
+    filter_tau : float, default 10 ms
+        the output synapse (Lowpass), the runtime's host filter.
+    seed : int, default 0
+        Nengo network seed; also, with ``match_runtime_state=True``, the initial neuron states
+        are those NeuralController(seed=seed) gives robot 0.
+    batch : int, default 1
+        only 1: one Nengo simulator runs one robot's network.
+    """
+
+    def __init__(self, compiled, dt: float = 1e-3, control_period: float = 1e-3,
+                 filter_tau: float = DEFAULT_FILTER_TAU, seed: int = 0, batch: int = 1,
+                 match_runtime_state: bool = False, optimize: bool = True):
+        parts = _parts()
+        import nengo
+
+        if batch != 1:
+            raise ValueError(f"batch = {batch!r}; the Nengo backend runs one robot (batch 1)")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"dt = {dt!r}; expected a positive number of seconds")
+        n_sub = control_period / dt
+        self.n_sub = int(round(n_sub))
+        if self.n_sub < 1 or abs(n_sub - self.n_sub) > 1e-6 * max(1.0, n_sub):
+            raise ValueError(f"control_period = {control_period!r} s is not a whole number (>= 1) "
+                             f"of Nengo steps (dt = {dt!r} s)")
+        self.compiled = compiled
+        self.batch = 1
+        self.dt = float(dt)
+        self.control_period = self.n_sub * self.dt
+        self.filter_tau = float(filter_tau)
+        self.seed = int(seed)
+        self.inputs = tuple(compiled.inputs)
+        self.outputs = tuple(compiled.outputs)
+        self.n = len(self.outputs)
+        self._n_q = sum(1 for name in self.inputs if not name.startswith("f"))
+        self._u = np.zeros(len(self.inputs))
+        self._torque = np.zeros(self.n)
+        self.net = to_network(compiled, filter_tau=filter_tau, seed=self.seed,
+                              initial_state_seed=self.seed if match_runtime_state else None)
+        with self.net:
+            src = nengo.Node(lambda t: self._u, label="controller inputs")
+            nengo.Connection(src, self.net.input, synapse=None)
+            sink = nengo.Node(self._store, size_in=self.n, label="controller torques")
+            nengo.Connection(self.net.output, sink, synapse=None)
+        self._parts = parts
+        self._lo = [np.asarray(p.lo, float) for p in compiled.pools]
+        self._hi = [np.asarray(p.hi, float) for p in compiled.pools]
+        self._idx = [np.array([self.inputs.index(v) for v in p.domain]) for p in compiled.pools]
+        self.sim = nengo.Simulator(self.net, dt=self.dt, progress_bar=False, optimize=optimize,
+                                   seed=self.seed)
+        self._reset_counters()
+
+    def _store(self, t, x):
+        self._torque[:] = x
+
+    def _reset_counters(self):
+        self.steps = 0
+        self.bad_input_steps = 0
+        self._torque[:] = 0.0
+
+    def reset(self) -> None:
+        """Back to the initial state: same seed, same spikes after reset."""
+        self.sim.reset(seed=self.seed)
+        self._parts.reset_network(self.net)
+        self._u[:] = 0.0
+        self._reset_counters()
+
+    def __call__(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float).reshape(-1)
+        f = np.asarray(f, dtype=float).reshape(-1)
+        n_f = len(self.inputs) - self._n_q
+        if q.shape != (self._n_q,) or f.shape != (n_f,):
+            raise ValueError(f"q has {q.size} and f {f.size} values; expected {self._n_q} and {n_f} "
+                             "(one robot)")
+        self._u[: self._n_q] = q
+        self._u[self._n_q:] = f
+        bad = False
+        for idx, lo, hi in zip(self._idx, self._lo, self._hi):
+            x = self._u[idx]
+            bad |= bool(np.any(np.isnan(x) | (x < lo) | (x > hi)))
+        self.bad_input_steps += bad
+        self.sim.run_steps(self.n_sub)
+        self.steps += 1
+        return self._torque[None].copy()
+
+    step = __call__
+
+    @property
+    def time(self) -> float:
+        return float(self.sim.time)
+
+    @property
+    def input_saturation_fraction(self) -> float:
+        """Fraction of control steps with any pool input clipped or NaN."""
+        return self.bad_input_steps / self.steps if self.steps else 0.0
+
+    def rates_decode(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Steady-state torques (B, n) from Nengo's built model: its encoders, gains, biases,
+        neuron-type rates and decoders (no spikes, no filter)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        f = np.atleast_2d(np.asarray(f, dtype=float))
+        return rates_decode(self.sim, self.net, np.concatenate([q, f], axis=1))
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def rates_decode(sim, net, u: np.ndarray) -> np.ndarray:
+    """Torques (B, n) from a built network's rate curves for raw inputs u (B, n_in)."""
+    u = np.atleast_2d(np.asarray(u, dtype=float))
+    out = np.zeros((u.shape[0], len(net.outputs)))
+    for p, ens in enumerate(net.ensembles):
+        sc = net.scalers[p]
+        raw = u[:, sc.index]
+        s = np.clip((raw - sc.lo) * sc.inv_half - 1.0, -1.0, 1.0)
+        built = sim.data[ens]
+        a = ens.neuron_type.rates(s @ built.encoders.T / ens.radius, built.gain, built.bias)
+        y = a @ sim.data[net.decode_connections[p]].weights.T
+        out += y @ _output_matrix(net, p).T
+    return out
+
+
+def _output_matrix(net, p: int) -> np.ndarray:
+    conn = [c for c in net.all_connections if c.pre_obj is net.subfunctions[p] and c.post_obj is net.output]
+    return np.asarray(conn[0].transform.init)
+
+
+__all__ = ["NENGO_MISSING", "NengoController", "NengoUnavailable", "controller_spec",
+           "matching_runtime_kwargs", "rates_decode", "runtime_initial_states", "to_network"]
