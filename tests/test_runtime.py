@@ -210,7 +210,7 @@ def test_latency_delays_the_torque_response(lif_compiled):
     traces = []
     for latency in (0.0, 3e-3):
         ctrl = NeuralController(lif_compiled, seed=1, decode="quantized", latency=latency,
-                                usb_period=0.0, control_period=2.5e-4)
+                                usb_period=0.0, dt=2.5e-4, control_period=2.5e-4)
         traces.append(np.array([ctrl(q, f)[0] for _ in range(200)]))
     np.testing.assert_array_equal(traces[1][12:], traces[0][:-12])
     assert not traces[1][:12].any()
@@ -270,3 +270,32 @@ def test_fast_neuron_kernels_equal_the_reference_kernels(model):
         else:
             np.testing.assert_allclose(a[key], b[key], rtol=1e-6, atol=1e-9)
     assert total > 100
+
+
+def test_runs_the_nef_compiled_controller_class(lif_compiled, tmp_path):
+    """The runtime reads the NEF module's CompiledController (here built from the fixture pools)
+    and one that went through its file format."""
+    from spikeosc.nef.compiled import CompiledController, CompiledPool
+
+    pools = []
+    for p in lif_compiled.pools:
+        n, d = p.encoders.shape
+        pools.append(CompiledPool(
+            domain=p.domain, lo=p.lo, hi=p.hi, outputs=p.outputs,
+            functions=tuple("0" for _ in p.outputs), function_ranges=np.zeros((len(p.outputs), 2)),
+            encoders=p.encoders, neuron="lif", neuron_config=LIF().config(), params=p.params,
+            decoders=p.decoders, mesh=np.zeros((1, d)), rates=np.zeros((1, n)),
+            decode_error=np.zeros(len(p.outputs))))
+    real = CompiledController(robot="fixture", inputs=INPUTS, outputs=OUTPUTS, pools=pools,
+                              settings={}, seed=0, version="test", build_time_s=0.0)
+    path = real.save(tmp_path / "c.npz")
+    loaded = CompiledController.load(path)
+    q, f = _state(2)
+    outs = []
+    for comp in (lif_compiled, real, loaded):
+        ctrl = NeuralController(comp, batch=2, seed=4)
+        for _ in range(30):
+            tau = ctrl(q, f)
+        outs.append(tau)
+    np.testing.assert_array_equal(outs[0], outs[1])
+    np.testing.assert_array_equal(outs[0], outs[2])

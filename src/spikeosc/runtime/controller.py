@@ -22,7 +22,7 @@ from spikeosc.runtime import fastneurons, kernels
 from spikeosc.signal import decoding, encoding, filters, transport
 
 # Defaults (seconds). See the NeuralController docstring for why.
-DEFAULT_DT = 2.5e-4
+DEFAULT_DT = 5e-4
 DEFAULT_CONTROL_PERIOD = 1e-3
 DEFAULT_FILTER_TAU = 0.01
 # below this many robots one thread beats the cost of waking numba's thread pool
@@ -68,13 +68,16 @@ class NeuralController:
         pools with encoders, neuron parameters and decoders (from `spikeosc.nef`).
     batch : int, default 1
         number of robots B stepped together; B = 1 is not special.
-    dt : float, default 0.25 ms
+    dt : float, default 0.5 ms
         neural time step. The neuron kernels integrate each step in closed form (LIF exactly, QIF
         exactly at the step's conductances), so dt sets how finely input spikes and conductance
-        changes are sampled, not a stability limit: 0.25 ms is 1/20 of the QIF synaptic and
-        membrane time constants (4-5 ms) and a quarter of the shortest refractory period, so no
-        neuron can need two spikes in a step, while a 1 ms control period is 4 steps. Halving it
-        changed nothing in the reaching study of the lead's note (run it for your settings).
+        changes are sampled, not a stability limit. 0.5 ms is the NEF build's tuning step
+        (`spikeosc.nef.tuning.DEFAULT_DT`), so the network runs as its decoders were measured;
+        it is 1/10 of the QIF synaptic time constant (5 ms) and 1/8 of tau_m (4 ms), below the
+        shortest drawn refractory period (~0.6 ms), so no neuron needs two spikes in a step, and
+        a 1 ms control period is 2 steps. With Neurobot's compiled file, 0.25 ms changes the
+        mean decoded torque by < 0.5 % of its RMS (exact decode); the lead's reaching study is
+        the deciding test.
     control_period : float, default 1 ms
         time advanced per call; the paper's loop runs above 500 Hz, Neurobot's EtherCAT at
         1 kHz. Must be a whole number of dt.
