@@ -31,6 +31,7 @@ COMMAND_MODULES = (
     "spikeosc.commands.reach",
     "spikeosc.commands.factor",
     "spikeosc.commands.build",
+    "spikeosc.commands.export",
 )
 
 

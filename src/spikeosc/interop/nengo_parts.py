@@ -310,3 +310,54 @@ def reset_network(net):
     """Reset the Python-side state of the network's Nodes (call with `Simulator.reset`)."""
     for s in getattr(net, "scalers", ()):
         s.reset()
+
+
+# ------------------------------------------------------------------------------ spec as bytes
+# The exporter embeds a spec as a JSON structure plus one .npz of its arrays (no pickles), so the
+# generated script holds data, not code objects, and loads with numpy alone.
+_ARRAY_TAG = "@array:"
+
+
+def spec_to_payload(spec):
+    """(header JSON str, npz bytes) for a spec; every ndarray becomes a named npz member."""
+    import io
+    import json
+
+    arrays = {}
+
+    def walk(obj, key):
+        if isinstance(obj, np.ndarray):
+            arrays[key] = np.ascontiguousarray(obj)
+            return _ARRAY_TAG + key
+        if isinstance(obj, dict):
+            return {str(k): walk(v, f"{key}.{k}" if key else str(k)) for k, v in obj.items()}
+        if isinstance(obj, (list, tuple)):
+            return [walk(v, f"{key}.{i}") for i, v in enumerate(obj)]
+        if isinstance(obj, (np.floating, np.integer)):
+            return obj.item()
+        return obj
+
+    header = walk(spec, "")
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return json.dumps(header), buf.getvalue()
+
+
+def spec_from_payload(header, npz_bytes):
+    """Inverse of `spec_to_payload`."""
+    import io
+    import json
+
+    with np.load(io.BytesIO(npz_bytes), allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+
+    def walk(obj):
+        if isinstance(obj, str) and obj.startswith(_ARRAY_TAG):
+            return arrays[obj[len(_ARRAY_TAG):]]
+        if isinstance(obj, dict):
+            return {k: walk(v) for k, v in obj.items()}
+        if isinstance(obj, list):
+            return [walk(v) for v in obj]
+        return obj
+
+    return walk(json.loads(header))
