@@ -5,10 +5,12 @@ NeuralController kernel on constant inputs and prints neural steps per second, t
 simulated millisecond and the real-time factor (simulated seconds per wall second, summed over
 the robots for B > 1), as medians over repeats. Not a test: numbers, not pass/fail.
 
-Uses `spikeosc.nef.compile_controller` on Neurobot when it is importable, else a synthetic
-network of the same shape (5 pools x 256 neurons, 3-D, 3 torque outputs as 1-2 streams per pool).
+Runs compiled Neurobot controllers given as files (`spikeosc build`), else a synthetic network of
+the same shape (5 pools x 256 neurons, 3-D, 2 decoded streams per pool, decoders fit by ridge
+regression on the rate curves, so spike and decode traffic is realistic).
 
     .venv/bin/python benchmarks/bench_network.py [--quick] [--json out.json]
+        [--qif-file nb_qif.npz] [--lif-file nb_lif.npz]
 """
 
 from __future__ import annotations
@@ -73,13 +75,14 @@ def synthetic(model, n=256, seed=0):
     return _Compiled(pools, model)
 
 
-def build(model_name, n):
-    try:  # the real Neurobot controller, when the NEF compiler is there
-        from spikeosc.nef import compile_controller  # noqa: F401
-        from spikeosc.nef.factor_neurobot import neurobot_factorization  # pragma: no cover
-    except Exception:
-        return synthetic(LIF() if model_name == "lif" else NeurogridQIF(), n), "synthetic"
-    return None, "real"  # pragma: no cover
+def build(model_name, n, files):
+    """The compiled Neurobot controller from a file when given, else the synthetic network."""
+    path = files.get(model_name)
+    if path:
+        from spikeosc.nef import CompiledController
+
+        return CompiledController.load(path), f"neurobot:{path}"
+    return synthetic(LIF() if model_name == "lif" else NeurogridQIF(), n), "synthetic"
 
 
 def bench(compiled, B, dt, decode, sim_time, repeats):
@@ -91,7 +94,7 @@ def bench(compiled, B, dt, decode, sim_time, repeats):
         ctrl(q, f)
     periods = int(round(sim_time / 1e-3))
     walls = []
-    for _ in range(repeats):
+    for _ in range(repeats):  # medians resist the other jobs on a shared 2-core machine
         t0 = time.perf_counter()
         for _ in range(periods):
             ctrl(q, f)
@@ -102,6 +105,7 @@ def bench(compiled, B, dt, decode, sim_time, repeats):
         "B": B, "dt": dt, "decode": decode, "neurons": ctrl.n_neurons,
         "neural_steps_per_s": periods * ctrl.n_sub / wall,
         "us_per_sim_ms": wall / periods * 1e6,
+        "us_per_sim_ms_min": min(walls) / periods * 1e6,
         "real_time_factor": sim / wall,
         "robot_real_time_factor": B * sim / wall,
         "mean_rate_hz": float(ctrl.mean_rate().mean()),
@@ -114,12 +118,14 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json")
     ap.add_argument("--neurons", type=int, default=256)
+    ap.add_argument("--qif-file", help="compiled controller (spikeosc build) with QIF pools")
+    ap.add_argument("--lif-file", help="compiled controller with LIF pools")
     args = ap.parse_args()
     repeats = 3 if args.quick else 7
     rows = []
     for model in ("qif", "lif"):
-        compiled, kind = build(model, args.neurons)
-        for dt in ((2.5e-4, 1e-3) if model == "lif" else (2.5e-4, 5e-4)):
+        compiled, kind = build(model, args.neurons, {"qif": args.qif_file, "lif": args.lif_file})
+        for dt in ((5e-4, 1e-3) if model == "lif" else (2.5e-4, 5e-4)):
             for decode in ("probabilistic", "quantized", "exact"):
                 for B in (1, 100):
                     if B == 100 and decode != "probabilistic":
@@ -131,10 +137,11 @@ def main():
                     r.update(model=model, network=kind)
                     rows.append(r)
                     print(f"{model:4s} dt={dt*1e3:5.2f}ms {decode:13s} B={B:<4d} "
-                          f"{r['neural_steps_per_s']:11.0f} steps/s  {r['us_per_sim_ms']:9.1f} us/sim-ms  "
+                          f"{r['neural_steps_per_s']:11.0f} steps/s  {r['us_per_sim_ms']:9.1f} us/sim-ms "
+                          f"(min {r['us_per_sim_ms_min']:8.1f})  "
                           f"RTF {r['real_time_factor']:8.1f}  robots*RTF {r['robot_real_time_factor']:8.1f}  "
                           f"rate {r['mean_rate_hz']:.0f} Hz", flush=True)
-    meta = {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+    meta = {"load_avg": os.getloadavg(), "cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
             "numba_threads": numba.config.NUMBA_NUM_THREADS, "numba": numba.__version__}
     print(json.dumps(meta))
     if args.json:

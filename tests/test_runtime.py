@@ -228,7 +228,7 @@ def test_bad_parameters_are_rejected_with_a_clear_message(lif_compiled):
         ctrl.last_spikes()
 
 
-@pytest.mark.parametrize("model", ["lif", "qif"])
+@pytest.mark.parametrize("model", ["lif", "qif", "qif-fast-voltage"])
 def test_fast_neuron_kernels_equal_the_reference_kernels(model):
     """The runtime's hoisted-constant kernels give the NEF module's spikes and states.
 
@@ -241,6 +241,8 @@ def test_fast_neuron_kernels_equal_the_reference_kernels(model):
 
     rng = np.random.default_rng(11)
     N, dt = 300, 2.5e-4
+    fast_voltage = model == "qif-fast-voltage"
+    model = model[:3]
     m = LIF() if model == "lif" else NeurogridQIF()
     params = m.sample(N, rng)
     kp = m.kernel_params(params)
@@ -261,7 +263,8 @@ def test_fast_neuron_kernels_equal_the_reference_kernels(model):
             ne = (rng.random(N) < 0.2).astype(float)
             ni = (rng.random(N) < 0.1).astype(float)
             neurons.qif_step(a["x"], a["ge"], a["gi"], a["refr"], ne, ni, *kp, dt, sa)
-            fastneurons.qif_step_fast(b["x"], b["ge"], b["gi"], b["refr"], ne, ni, C, dt, sb)
+            fastneurons.qif_step_fast(b["x"], b["ge"], b["gi"], b["refr"], ne, ni, C, dt, sb,
+                                      fast_voltage)
         np.testing.assert_array_equal(sa, sb)
         total += sa.sum()
     for key in a:

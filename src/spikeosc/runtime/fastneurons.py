@@ -80,9 +80,58 @@ def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked):
         v[i] = vn
 
 
+_HALF_PI_SAFE = 1.2  # addition-theorem path only for angle steps well below pi/2
+
+
+@njit(cache=True, inline="always")
+def _qif_advance_or_fire(y, yt, D, t, tau):
+    """(y after t, False) when tau dy/dt = (y^2 + 2D)/2 stays below yt for t, else (0, True).
+
+    D > 0: y = a tan(phi), phi advances by a t / (2 tau); tan(phi + th) = (Y + T) / (1 - Y T).
+    D < 0: y = -k tanh(.) below k, -k coth(.) above; tanh(A + B) likewise. A blow-up shows as
+    the denominator changing sign, and tan, tanh are monotone there, so "reaches yt within t"
+    is "the advanced value passes yt or blows up". |D| ~ 0 and large angle steps return
+    fires=True, which sends the caller to the reference formulas.
+    """
+    h = t / (2.0 * tau)
+    if D > 1e-12:
+        a = math.sqrt(2.0 * D)
+        th = a * h
+        if th >= _HALF_PI_SAFE:
+            return 0.0, True
+        T = math.tan(th)
+        Y = y / a
+        den = 1.0 - Y * T
+        if den <= 0.0:
+            return 0.0, True
+        yn = a * (Y + T) / den
+        return yn, yn >= yt
+    if D < -1e-12:
+        k = math.sqrt(-2.0 * D)
+        Tb = math.tanh(k * h)
+        if y > k:
+            A = -k / y  # y = -k / tanh(atanh(A) + k h)
+            den = A + Tb
+            if den >= 0.0:
+                return 0.0, True
+            yn = -k * (1.0 + A * Tb) / den
+            return yn, yn >= yt
+        if y > -k:
+            A = -y / k  # y = -k tanh(atanh(A) + k h), settles towards -k, never fires
+            return -k * (A + Tb) / (1.0 + A * Tb), False
+        return 0.0, True  # below -k: rare (strong inhibition); use the reference
+    return 0.0, True
+
+
 @njit(cache=True, nogil=True, inline="always")
-def qif_step_fast(x, ge, gi, refr, n_exc, n_inh, C, dt, spiked):
-    """`qif_step` with the synaptic decays precomputed; C is `qif_constants` (15, N)."""
+def qif_step_fast(x, ge, gi, refr, n_exc, n_inh, C, dt, spiked, fast_voltage):
+    """`qif_step` with the synaptic decays precomputed; C is `qif_constants` (15, N).
+
+    fast_voltage: advance the voltage with one tan/tanh by the addition theorems
+    (`_qif_advance_or_fire`) instead of the reference's three to four inverse-trig calls, and
+    fall back to the reference closed form only on steps that fire. Same trajectory to rounding;
+    a spike can move by one step only when the threshold is met within rounding of the step end.
+    """
     x0, w_e, w_i, tau_m, tau_ref = C[0], C[1], C[2], C[5], C[6]
     e_e, e_i, x_reset, x_th = C[7], C[8], C[9], C[10]
     ae, ome, ai, omi = C[11], C[12], C[13], C[14]
@@ -105,6 +154,11 @@ def qif_step_fast(x, ge, gi, refr, n_exc, n_inh, C, dt, spiked):
         D = x0[i] + g_e * e_e[i] + g_i * e_i[i] - 0.5 * b * b
         y = x[i] - b
         yt = x_th[i] - b
+        if fast_voltage:
+            yn, fires = _qif_advance_or_fire(y, yt, D, t, tau_m[i])
+            if not fires:
+                x[i] = yn + b
+                continue
         t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
         if t_hit <= t:
             spiked[i] = 1.0

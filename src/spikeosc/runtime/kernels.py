@@ -112,7 +112,7 @@ def robot_period(b, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, 
         else:
             encode_step(D[1, b], D[2, b], S[4, b], S[5, b], enc_rng[b], dt, input_mode,
                         D[3, b], D[4, b])
-            qif_step_fast(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b], P, dt, row)
+            qif_step_fast(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b], P, dt, row, True)
         n_spk = 0.0
         for i in range(row.shape[0]):
             n_spk += row[i]
