@@ -238,6 +238,14 @@ class NengoController:
             nengo.Connection(src, self.net.input, synapse=None)
             sink = nengo.Node(self._store, size_in=self.n, label="controller torques")
             nengo.Connection(self.net.output, sink, synapse=None)
+            # the runtime's stream layout: pools in order, each pool's outputs in order
+            sizes = [s.size_in for s in self.net.subfunctions]
+            self._streams = np.zeros(sum(sizes))
+            start = 0
+            for sub, m in zip(self.net.subfunctions, sizes):
+                nengo.Connection(sub, nengo.Node(self._stream_writer(start, m), size_in=m,
+                                                 label=f"{sub.label} readout"), synapse=None)
+                start += m
         self._parts = parts
         self._lo = [np.asarray(p.lo, float) for p in compiled.pools]
         self._hi = [np.asarray(p.hi, float) for p in compiled.pools]
@@ -249,10 +257,17 @@ class NengoController:
     def _store(self, t, x):
         self._torque[:] = x
 
+    def _stream_writer(self, start: int, m: int):
+        def write(t, x):
+            self._streams[start : start + m] = x
+
+        return write
+
     def _reset_counters(self):
         self.steps = 0
         self.bad_input_steps = 0
         self._torque[:] = 0.0
+        self._streams[:] = 0.0
 
     def reset(self) -> None:
         """Back to the initial state: same seed, same spikes after reset."""
@@ -289,6 +304,12 @@ class NengoController:
     def input_saturation_fraction(self) -> float:
         """Fraction of control steps with any pool input clipped or NaN."""
         return self.bad_input_steps / self.steps if self.steps else 0.0
+
+    @property
+    def stream_rates(self) -> np.ndarray:
+        """Filtered decoded sub-functions (1, M), in NeuralController.stream_rates' order (with
+        its decode="exact" they are the same quantity: the host scale is 1)."""
+        return self._streams[None].copy()
 
     def rates_decode(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Steady-state torques (B, n) from Nengo's built model: its encoders, gains, biases,
