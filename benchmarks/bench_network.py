@@ -85,8 +85,9 @@ def build(model_name, n, files):
     return synthetic(LIF() if model_name == "lif" else NeurogridQIF(), n), "synthetic"
 
 
-def bench(compiled, B, dt, decode, sim_time, repeats):
-    ctrl = NeuralController(compiled, batch=B, dt=dt, control_period=1e-3, decode=decode, seed=0)
+def bench(compiled, B, dt, decode, sim_time, repeats, parallel=False):
+    ctrl = NeuralController(compiled, batch=B, dt=dt, control_period=1e-3, decode=decode, seed=0,
+                            parallel=parallel)
     rng = np.random.default_rng(1)
     q = rng.uniform(-0.4, 0.4, (B, 3))
     f = rng.uniform(-4, 4, (B, 3))
@@ -127,16 +128,16 @@ def main():
         compiled, kind = build(model, args.neurons, {"qif": args.qif_file, "lif": args.lif_file})
         for dt in ((5e-4, 1e-3) if model == "lif" else (2.5e-4, 5e-4)):
             for decode in ("probabilistic", "quantized", "exact"):
-                for B in (1, 100):
+                for B, par in ((1, False), (100, False), (100, True)):
                     if B == 100 and decode != "probabilistic":
                         continue
                     sim = 0.5 if B == 1 else 0.05
                     if args.quick:
                         sim /= 2
-                    r = bench(compiled, B, dt, decode, sim, repeats)
+                    r = bench(compiled, B, dt, decode, sim, repeats, par)
                     r.update(model=model, network=kind)
                     rows.append(r)
-                    print(f"{model:4s} dt={dt*1e3:5.2f}ms {decode:13s} B={B:<4d} "
+                    print(f"{model:4s} dt={dt*1e3:5.2f}ms {decode:13s} B={B:<3d}{'p' if par else 's'} "
                           f"{r['neural_steps_per_s']:11.0f} steps/s  {r['us_per_sim_ms']:9.1f} us/sim-ms "
                           f"(min {r['us_per_sim_ms_min']:8.1f})  "
                           f"RTF {r['real_time_factor']:8.1f}  robots*RTF {r['robot_real_time_factor']:8.1f}  "

@@ -25,8 +25,6 @@ from spikeosc.signal import decoding, encoding, filters, transport
 DEFAULT_DT = 5e-4
 DEFAULT_CONTROL_PERIOD = 1e-3
 DEFAULT_FILTER_TAU = 0.01
-# below this many robots one thread beats the cost of waking numba's thread pool
-PARALLEL_MIN_BATCH = 4
 
 
 class ControllerConfigError(ValueError):
@@ -99,8 +97,10 @@ class NeuralController:
         seeds the initial neuron states and every robot's random stream; same seed, same spikes.
     record : bool, default False
         keep the last control period's spikes, (B, n_sub, N), for a raster (`last_spikes`).
-    parallel : bool or None, default None
-        use numba's threads over robots; None: when B >= 4.
+    parallel : bool, default False
+        numba threads over robots (prange). Opt-in: on this shared 2-core machine, with other
+        jobs holding the cores, threads made B = 100 2-5x slower than one thread; on idle cores
+        they should give close to one core per thread. Results are identical either way.
     """
 
     def __init__(self, compiled, batch: int = 1, dt: float = DEFAULT_DT,
@@ -108,7 +108,7 @@ class NeuralController:
                  latency: float = transport.DEFAULT_LATENCY,
                  usb_period: float = transport.DEFAULT_USB_PERIOD,
                  filter_tau: float = DEFAULT_FILTER_TAU, input_mode: str = "deterministic",
-                 seed: int = 0, record: bool = False, parallel: bool | None = None):
+                 seed: int = 0, record: bool = False, parallel: bool = False):
         if not (isinstance(batch, (int, np.integer)) and batch >= 1):
             raise ControllerConfigError(f"batch = {batch!r}; expected an integer >= 1")
         if not (dt > 0 and math.isfinite(dt)):
@@ -140,7 +140,7 @@ class NeuralController:
         self.input_mode = input_mode
         self.seed = int(seed)
         self.record = bool(record)
-        self.parallel = self.batch >= PARALLEL_MIN_BATCH if parallel is None else bool(parallel)
+        self.parallel = bool(parallel)
         self._a_filt = a_filt
         self._build(compiled)
         self.reset()
