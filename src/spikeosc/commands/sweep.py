@@ -1,0 +1,92 @@
+"""`spikeosc sweep`: the neuron-count sweep of the paper's Fig. 4."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from spikeosc.cli import UserError, app
+from spikeosc.commands.common import load_robot, progress_bar, stderr, stdout
+from spikeosc.experiments.io import OutputError, ensure_writable_dir, to_json
+
+
+def _parse_ints(text: str, what: str) -> tuple[int, ...]:
+    try:
+        vals = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise UserError(f"{what} must be a comma-separated list of integers, got {text!r}") from None
+    if not vals:
+        raise UserError(f"{what} is empty")
+    return vals
+
+
+def _fmt(stat: dict, i: int, scale: float = 1.0, digits: int = 2) -> str:
+    return (f"{stat['median'][i] * scale:.{digits}f} "
+            f"[{stat['ci_low'][i] * scale:.{digits}f}, {stat['ci_high'][i] * scale:.{digits}f}]")
+
+
+def sweep_table(summary: dict) -> Table:
+    table = Table(title="sweep: per-reach RMSE (% of span) and torque error, median [95% CI]")
+    table.add_column("controller")
+    for a in "xyz":
+        table.add_column(f"RMSE {a} (%)", justify="right")
+    table.add_column("RMSE ratio x/y/z", justify="right")
+    for j in range(3):
+        table.add_column(f"torque err {j}", justify="right")
+    for r in summary["rows"]:
+        name = "analytical" if r["controller"] == "analytical" else f"neural {r['neurons_per_pool']}"
+        ratio = "/".join(f"{v:.2f}" for v in r["rmse_ratio_to_analytical"]) if "rmse_ratio_to_analytical" in r else ""
+        te = [_fmt(r["torque_error"], j, digits=3) for j in range(3)] if "torque_error" in r else ["", "", ""]
+        table.add_row(name, *[_fmt(r["rmse_pct"], i) for i in range(3)], ratio, *te)
+    return table
+
+
+@app.command()
+def sweep(
+    neurons: str = typer.Option("64,128,256", help="comma list of neurons per pool"),
+    reaches: int = typer.Option(10, help="reaches per run"),
+    seeds: str = typer.Option("0", help="comma list of seeds (one run per seed and controller)"),
+    out: Path = typer.Option(Path("out/sweep"), help="output directory (re-running resumes)"),
+    robot: str = typer.Option(None, help="built-in robot (default neurobot)"),
+    model: Path = typer.Option(None, help="an MJCF file instead of a built-in robot"),
+    neuron: str = typer.Option("qif", help="neuron model: qif or lif"),
+    decode: str = typer.Option("probabilistic", help="decoder FPGA mode"),
+    json: bool = typer.Option(False, "--json", help="print sweep.json to stdout instead of the table"),
+) -> None:
+    """Analytical vs neural controllers over neuron counts on the same goals (Fig. 4A-C)."""
+    from spikeosc.experiments.neural import NeuralOptions
+    from spikeosc.experiments.sweep import SweepPlan, run_sweep, sweep_figures
+
+    ns = _parse_ints(neurons, "--neurons")
+    if any(n < 1 for n in ns):
+        raise UserError(f"--neurons must be positive, got {neurons!r}")
+    ss = _parse_ints(seeds, "--seeds")
+    if reaches <= 0:
+        raise UserError(f"--reaches must be a positive number of reaches, got {reaches}")
+    try:
+        out = ensure_writable_dir(out)
+    except OutputError as exc:
+        raise UserError(str(exc)) from None
+    rm = load_robot(robot, model)
+    plan = SweepPlan(ns, reaches, ss)
+    keys = plan.keys()
+    with progress_bar("sweep runs", len(keys)) as update_runs:
+        done = [0]
+
+        def on_run(key, skipped):
+            done[0] += 1
+            update_runs(done[0], len(keys))
+            stderr.print(f"{'skipped (done)' if skipped else 'finished'} {key}")
+
+        try:
+            summary = run_sweep(rm, plan, out, NeuralOptions(neuron=neuron, decode=decode), on_run=on_run)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+    figs = sweep_figures(summary, out)
+    if json:
+        print(to_json(summary))
+    else:
+        stdout.print(sweep_table(summary))
+        stderr.print(f"wrote {out}/sweep.json and {len(figs)} figure files")
