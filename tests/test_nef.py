@@ -62,9 +62,8 @@ def test_measured_tuning_is_vectorized_seeded_and_near_closed_form():
     assert A.shape == (125, n)
     np.testing.assert_array_equal(A, measured_rates(m, p, U, seed=7))  # same seed, same counts
     assert not np.array_equal(A, measured_rates(m, p, U, seed=8))
-    # a sub-block measured alone gives the same numbers only up to its own seed stream, but its
-    # statistics match: spike counts in 0.1 s windows are multiples of 10 Hz
-    np.testing.assert_allclose(A * 0.1, np.round(A * 0.1), atol=1e-9)
+    # rates are spike counts over the 80 ms window: multiples of 12.5 Hz
+    np.testing.assert_allclose(A * 0.08, np.round(A * 0.08), atol=1e-9)
     ana = m.rates(U, p)
     on = ana > 50
     assert np.median(np.abs(A[on] - ana[on]) / ana[on]) < 0.1

@@ -61,11 +61,21 @@ def decode_error_pct(Y_hat: np.ndarray, Y: np.ndarray, function_ranges: np.ndarr
     return 100.0 * np.sqrt(np.mean((Y_hat - Y) ** 2, axis=0)) / width
 
 
-def compile_pool(pool, *, neurons: int = 256, neuron: str = "qif", encoders: str = "basis-pursuit",
+def compile_pool(pool, **kwargs) -> CompiledPool:
+    """Build one pool; the steps are those of `compile_controller`."""
+    from threadpoolctl import threadpool_limits
+
+    # The matrices here are small (<= 1000 x 1024): multithreaded BLAS only adds thread
+    # hand-offs, which cost 50x on a loaded machine (cho_factor 256: 3 ms alone, 200 ms
+    # contended). The tuning kernel runs on numba's own threads.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _compile_pool(pool, **kwargs)
+
+
+def _compile_pool(pool, *, neurons: int = 256, neuron: str = "qif", encoders: str = "basis-pursuit",
                  tuning: str = "measured", rng: np.random.Generator, n_mesh: int = 10,
                  reg: float | None = None, candidates: int = 4, n_test: int = 300,
                  neuron_config: dict | None = None, tuning_kwargs: dict | None = None) -> CompiledPool:
-    """Build one pool; the steps are those of `compile_controller`."""
     if neuron not in MODELS:
         raise ValueError(f"unknown neuron {neuron!r}; expected one of {', '.join(MODELS)}")
     if encoders not in ENCODER_METHODS:

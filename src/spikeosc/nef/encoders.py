@@ -23,7 +23,7 @@ def random_encoders(n: int, d: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def basis_pursuit_select(A: np.ndarray, Y: np.ndarray, n_keep: int, alpha_ratio: float = 2e-3,
-                         max_iter: int = 3000, tol: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+                         max_iter: int = 3000, tol: float = 1e-2) -> tuple[np.ndarray, np.ndarray]:
     """Indices of the n_keep candidates (columns of A) with the largest group-lasso rows.
 
     A (points x M) candidate rates, Y (points x outputs) targets. Columns of A are standardized
