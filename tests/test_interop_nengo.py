@@ -147,13 +147,19 @@ def test_same_initial_state_same_spikes(which, lif_ctrl, qif_ctrl):
     comp = lif_ctrl if which == "lif" else qif_ctrl
     dt = 1e-3 if which == "lif" else 2.5e-4
     q, f = _signals(300)
-    ng = NengoController(comp, dt=dt, seed=5, match_runtime_state=True)
-    rt = NeuralController(comp, dt=dt, seed=5, **matching_runtime_kwargs(dt))
+    ng = NengoController(comp, dt=dt, seed=5, match_runtime_state=True, record=True)
+    rt = NeuralController(comp, dt=dt, seed=5, record=True, **matching_runtime_kwargs(dt))
     s_ng, t_ng = _run(ng, q, f)
     s_rt, t_rt = _run(rt, q, f)
     assert np.abs(s_rt).max() > 0.1
     np.testing.assert_allclose(s_ng, s_rt, rtol=0, atol=1e-9)
     np.testing.assert_allclose(t_ng, t_rt, rtol=0, atol=1e-9)
+    # the readouts a reaching experiment uses (raster, mean rate, pool layout) agree too
+    assert ng.pool_offsets == rt.pool_offsets and ng.n_neurons == rt.n_neurons
+    np.testing.assert_allclose(ng.last_spikes(), rt.last_spikes(), atol=1e-9)
+    np.testing.assert_allclose(ng.last_spikes(2), rt.last_spikes(2), atol=1e-9)
+    np.testing.assert_allclose(ng.mean_rate(), rt.mean_rate(), rtol=1e-9)
+    assert ng.mean_rate()[0] > 1.0
     # reset replays the same run
     ng.reset()
     s2, _ = _run(ng, q[:50], f[:50])

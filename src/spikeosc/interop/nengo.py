@@ -202,11 +202,20 @@ class NengoController:
         are those NeuralController(seed=seed) gives robot 0.
     batch : int, default 1
         only 1: one Nengo simulator runs one robot's network.
+    match_runtime_state : bool, default False
+        start the neurons exactly where NeuralController(compiled, seed=seed) starts robot 0.
+    record : bool, default False
+        keep the last control period's spikes for `last_spikes` (a raster).
+
+    Also offers the NeuralController readouts a reaching experiment reads: ``pool_sizes``,
+    ``pool_offsets``, ``n_neurons``, ``stream_rates``, ``mean_rate()``, ``last_spikes()``,
+    ``input_saturation_fraction``, and ``latency`` / ``usb_period`` / ``decode_mode`` describing
+    its signal path (one step, none, "exact").
     """
 
     def __init__(self, compiled, dt: float = 1e-3, control_period: float = 1e-3,
                  filter_tau: float = DEFAULT_FILTER_TAU, seed: int = 0, batch: int = 1,
-                 match_runtime_state: bool = False, optimize: bool = True):
+                 match_runtime_state: bool = False, record: bool = False, optimize: bool = True):
         parts = _parts()
         import nengo
 
@@ -233,19 +242,32 @@ class NengoController:
         self._torque = np.zeros(self.n)
         self.net = to_network(compiled, filter_tau=filter_tau, seed=self.seed,
                               initial_state_seed=self.seed if match_runtime_state else None)
+        sizes = [sub.size_in for sub in self.net.subfunctions]
+        self.pool_sizes = tuple(int(e.n_neurons) for e in self.net.ensembles)
+        self.pool_offsets = tuple(int(x) for x in np.concatenate([[0], np.cumsum(self.pool_sizes)]))
+        self.n_neurons = int(sum(self.pool_sizes))
+        self.n_pools = len(self.pool_sizes)
+        self.record = bool(record)
+        M = int(sum(sizes))
+        self._streams = np.zeros(M)
+        self._spikes = np.zeros(self.n_neurons)
+        self._raster = np.zeros((1, self.n_sub, self.n_neurons))
+        self._sub_k = 0
         with self.net:
             src = nengo.Node(lambda t: self._u, label="controller inputs")
             nengo.Connection(src, self.net.input, synapse=None)
-            sink = nengo.Node(self._store, size_in=self.n, label="controller torques")
-            nengo.Connection(self.net.output, sink, synapse=None)
-            # the runtime's stream layout: pools in order, each pool's outputs in order
-            sizes = [s.size_in for s in self.net.subfunctions]
-            self._streams = np.zeros(sum(sizes))
-            start = 0
+            # one readout Node per step (Python calls dominate a small network's step):
+            # [torques | sub-functions in the runtime's stream order | spike counts]
+            sink = nengo.Node(self._read, size_in=self.n + M + self.n_neurons,
+                              label="controller readout")
+            nengo.Connection(self.net.output, sink[: self.n], synapse=None)
+            start = self.n
             for sub, m in zip(self.net.subfunctions, sizes):
-                nengo.Connection(sub, nengo.Node(self._stream_writer(start, m), size_in=m,
-                                                 label=f"{sub.label} readout"), synapse=None)
+                nengo.Connection(sub, sink[start : start + m], synapse=None)
                 start += m
+            for p, ens in enumerate(self.net.ensembles):
+                a, b = start + self.pool_offsets[p], start + self.pool_offsets[p + 1]
+                nengo.Connection(ens.neurons, sink[a:b], transform=self.dt, synapse=None)
         self._parts = parts
         self._lo = [np.asarray(p.lo, float) for p in compiled.pools]
         self._hi = [np.asarray(p.hi, float) for p in compiled.pools]
@@ -254,20 +276,24 @@ class NengoController:
                                    seed=self.seed)
         self._reset_counters()
 
-    def _store(self, t, x):
-        self._torque[:] = x
-
-    def _stream_writer(self, start: int, m: int):
-        def write(t, x):
-            self._streams[start : start + m] = x
-
-        return write
+    def _read(self, t, x):
+        n, M = self.n, self._streams.shape[0]
+        self._torque[:] = x[:n]
+        self._streams[:] = x[n : n + M]
+        counts = x[n + M :]
+        self._spikes += counts
+        if self.record:
+            self._raster[0, self._sub_k % self.n_sub] = counts
+        self._sub_k += 1
 
     def _reset_counters(self):
         self.steps = 0
         self.bad_input_steps = 0
         self._torque[:] = 0.0
         self._streams[:] = 0.0
+        self._spikes[:] = 0.0
+        self._raster[:] = 0.0
+        self._sub_k = 0
 
     def reset(self) -> None:
         """Back to the initial state: same seed, same spikes after reset."""
@@ -304,6 +330,27 @@ class NengoController:
     def input_saturation_fraction(self) -> float:
         """Fraction of control steps with any pool input clipped or NaN."""
         return self.bad_input_steps / self.steps if self.steps else 0.0
+
+    @property
+    def latency(self) -> float:
+        """Nengo's update-phase synapse delays the output by one step."""
+        return self.dt
+
+    usb_period = 0.0
+    decode_mode = "exact"
+
+    def mean_rate(self) -> np.ndarray:
+        """Mean firing rate since reset [Hz per neuron], (1,)."""
+        t = self.steps * self.control_period
+        return np.array([self._spikes.sum() / (self.n_neurons * t) if t > 0 else 0.0])
+
+    def last_spikes(self, pool: int | None = None) -> np.ndarray:
+        """Spike counts of the last control period, (1, n_sub, N_pool) (needs record=True)."""
+        if not self.record:
+            raise RuntimeError("construct the controller with record=True to keep spikes")
+        if pool is None:
+            return self._raster.copy()
+        return self._raster[:, :, self.pool_offsets[pool] : self.pool_offsets[pool + 1]].copy()
 
     @property
     def stream_rates(self) -> np.ndarray:
