@@ -249,6 +249,7 @@ def test_fast_neuron_kernels_equal_the_reference_kernels(model):
     a = m.state_init(N, rng)
     b = {k: v.copy() for k, v in a.items()}
     sa, sb = np.zeros(N), np.zeros(N)
+    idx = np.zeros(N, dtype=np.int64)
     if model == "lif":
         C = fastneurons.lif_constants(np.vstack(kp), dt)
         J = m.current(rng.uniform(-1, 1, N), params)
@@ -258,14 +259,15 @@ def test_fast_neuron_kernels_equal_the_reference_kernels(model):
     for k in range(2000):
         if model == "lif":
             neurons.lif_step(a["v"], a["refr"], J, *kp, dt, sa)
-            fastneurons.lif_step_fast(b["v"], b["refr"], J, C[0], C[1], C[2], dt, sb)
+            cnt = fastneurons.lif_step_fast(b["v"], b["refr"], J, C[0], C[1], C[2], dt, sb, idx)
         else:
             ne = (rng.random(N) < 0.2).astype(float)
             ni = (rng.random(N) < 0.1).astype(float)
             neurons.qif_step(a["x"], a["ge"], a["gi"], a["refr"], ne, ni, *kp, dt, sa)
-            fastneurons.qif_step_fast(b["x"], b["ge"], b["gi"], b["refr"], ne, ni, C, dt, sb,
-                                      fast_voltage)
+            cnt = fastneurons.qif_step_fast(b["x"], b["ge"], b["gi"], b["refr"], ne, ni, C, dt,
+                                            sb, idx, fast_voltage)
         np.testing.assert_array_equal(sa, sb)
+        np.testing.assert_array_equal(idx[:cnt], np.flatnonzero(sb))
         total += sa.sum()
     for key in a:
         if model == "lif":

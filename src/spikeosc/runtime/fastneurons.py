@@ -43,8 +43,13 @@ def qif_constants(kernel_params: np.ndarray, dt: float) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked):
-    """`lif_step` with decay = exp(-dt/tau_rc) precomputed; same arguments otherwise."""
+def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked, idx):
+    """`lif_step` with decay = exp(-dt/tau_rc) precomputed; same arguments otherwise.
+
+    Also lists the neurons that spiked in idx[:count] and returns count, so the decoder visits
+    only those instead of scanning every neuron.
+    """
+    count = 0
     for i in range(v.shape[0]):
         vi = v[i]
         Ji = J[i]
@@ -71,6 +76,8 @@ def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked):
             if t_after < 0.0:
                 t_after = 0.0
             spiked[i] = 1.0
+            idx[count] = i
+            count += 1
             vn = 0.0
             refr[i] = tau_ref[i] - t_after
             if refr[i] < 0.0:
@@ -78,6 +85,7 @@ def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked):
         elif vn < 0.0:
             vn = 0.0
         v[i] = vn
+    return count
 
 
 _HALF_PI_SAFE = 1.2  # addition-theorem path only for angle steps well below pi/2
@@ -124,14 +132,16 @@ def _qif_advance_or_fire(y, yt, D, t, tau):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def qif_step_fast(x, ge, gi, refr, n_exc, n_inh, C, dt, spiked, fast_voltage):
+def qif_step_fast(x, ge, gi, refr, n_exc, n_inh, C, dt, spiked, idx, fast_voltage):
     """`qif_step` with the synaptic decays precomputed; C is `qif_constants` (15, N).
 
     fast_voltage: advance the voltage with one tan/tanh by the addition theorems
     (`_qif_advance_or_fire`) instead of the reference's three to four inverse-trig calls, and
     fall back to the reference closed form only on steps that fire. Same trajectory to rounding;
     a spike can move by one step only when the threshold is met within rounding of the step end.
+    Spiking neurons are listed in idx[:count]; returns count.
     """
+    count = 0
     x0, w_e, w_i, tau_m, tau_ref = C[0], C[1], C[2], C[5], C[6]
     e_e, e_i, x_reset, x_th = C[7], C[8], C[9], C[10]
     ae, ome, ai, omi = C[11], C[12], C[13], C[14]
@@ -162,8 +172,11 @@ def qif_step_fast(x, ge, gi, refr, n_exc, n_inh, C, dt, spiked, fast_voltage):
         t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
         if t_hit <= t:
             spiked[i] = 1.0
+            idx[count] = i
+            count += 1
             x[i] = x_reset[i]
             left = tau_ref[i] - (t - t_hit)
             refr[i] = left if left > 0.0 else 0.0
         else:
             x[i] = _qif_advance(y, D, t, tau_m[i]) + b
+    return count

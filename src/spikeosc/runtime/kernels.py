@@ -34,7 +34,7 @@ import numpy as np
 from numba.experimental import jitclass
 
 from spikeosc.runtime.fastneurons import lif_step_fast, qif_step_fast
-from spikeosc.signal.decoding import decode_spikes
+from spikeosc.signal.decoding import decode_listed
 from spikeosc.signal.encoding import encode_step, split_drive
 from spikeosc.signal.filters import lowpass_step
 from spikeosc.signal.transport import transport_pop, transport_push
@@ -104,26 +104,26 @@ def robot_period(b, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, 
         split_drive(drv, D[1, b], D[2, b])
     inv_dt = 1.0 / dt
     row = spiked[b]
+    idx = np.empty(row.shape[0], dtype=np.int64)  # who spiked this step, for the decoder
     pb = play[b]
     for m in range(n_sub):
         k = k0 + m
         if model == 0:
-            lif_step_fast(S[0, b], S[1, b], drv, P[0], P[1], P[2], dt, row)
+            cnt = lif_step_fast(S[0, b], S[1, b], drv, P[0], P[1], P[2], dt, row, idx)
         else:
             encode_step(D[1, b], D[2, b], S[4, b], S[5, b], enc_rng[b], dt, input_mode,
                         D[3, b], D[4, b])
-            qif_step_fast(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b], P, dt, row, True)
-        n_spk = 0.0
-        for i in range(row.shape[0]):
-            n_spk += row[i]
-        spike_count[b] += n_spk
+            cnt = qif_step_fast(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b], P, dt, row,
+                                idx, True)
+        spike_count[b] += cnt
         if record:
             for i in range(row.shape[0]):
                 raster[b, m, i] = row[i]
         for j in range(pb.shape[0]):
             pb[j] = 0.0
-        if n_spk > 0.0:
-            decode_spikes(row, dec_mode, neuron_pool, stream_start, n_out, weight, mag, rng, b, pb)
+        if cnt > 0:
+            decode_listed(row, idx, cnt, dec_mode, neuron_pool, stream_start, n_out, weight, mag,
+                          rng, b, pb)
         transport_push(ring[b], k, pb, delays)
         transport_pop(ring[b], k, pb)
         lowpass_step(xf[b], pb, a_filt, inv_dt)

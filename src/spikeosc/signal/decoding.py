@@ -141,8 +141,21 @@ def decode_spikes(spiked, mode, neuron_pool, stream_start, n_out, weight, mag, r
     out receives signed spike counts per stream (exact: weighted sums). A neuron that spiked c
     times in the step (possible only when dt is coarse) is looked up c times, as the FPGA would.
     """
-    N = spiked.shape[0]
-    for i in range(N):
+    decode_listed(spiked, _arange(spiked.shape[0]), spiked.shape[0], mode, neuron_pool,
+                  stream_start, n_out, weight, mag, rng, b, out)
+
+
+@numba.njit(inline="always")
+def _arange(n):
+    return np.arange(n)
+
+
+@numba.njit(inline="always")
+def decode_listed(spiked, idx, count, mode, neuron_pool, stream_start, n_out, weight, mag, rng,
+                  b, out):
+    """`decode_spikes` over the neurons idx[:count] only (the ones that spiked), in that order."""
+    for q in range(count):
+        i = idx[q]
         c = spiked[i]
         if c <= 0.0:
             continue
