@@ -215,3 +215,35 @@ def test_model_config_round_trip():
         assert model_from_config(m.name, m.config()) == m
     with pytest.raises(ValueError):
         model_from_config("hh", {})
+
+
+def test_qif_step_matches_exact_flow_over_one_step():
+    # the kernel's Pade/Moebius update against tan/tanh evaluated directly
+    from spikeosc.nef.neurons import _qif_advance, _qif_time_to_threshold
+
+    m = NeurogridQIF()
+    rng = np.random.default_rng(10)
+    n = 2000
+    p = m.sample(n, rng)
+    x = rng.uniform(-1.0, 15.0, n)
+    ge = rng.uniform(0.0, 2.0, n) * (rng.random(n) < 0.5)
+    gi = rng.uniform(0.0, 4.0, n) * (ge == 0)
+    dt = 5e-4
+    st = {"x": x.copy(), "ge": ge.copy(), "gi": gi.copy(), "refr": np.zeros(n)}
+    # zero input counts and no decay (huge synaptic tau) keep the conductances fixed for the step
+    p = dict(p, tau_e=np.full(n, 1e9), tau_i=np.full(n, 1e9))
+    spk = m.step(st, np.zeros(n), np.zeros(n), p, dt)
+    checked = 0
+    for i in range(n):
+        b = 1 + ge[i] + gi[i]
+        D = p["x0"][i] + ge[i] * p["e_e"][i] + gi[i] * p["e_i"][i] - 0.5 * b * b
+        y, yt = x[i] - b, p["x_th"][i] - b
+        hit = _qif_time_to_threshold(y, yt, D, p["tau_m"][i])
+        if hit <= dt * (1 - 1e-9):
+            assert spk[i] == 1.0
+        elif hit > dt * (1 + 1e-6):
+            assert spk[i] == 0.0
+            exact = _qif_advance(y, D, dt, p["tau_m"][i]) + b
+            assert abs(st["x"][i] - exact) <= 1e-5 * max(1.0, abs(exact))
+            checked += 1
+    assert checked > 500

@@ -44,7 +44,7 @@ and the rate is 1 / (tau_ref + T). `rates` uses the mean conductances g = w * r;
 rates (spiking input, fluctuating conductances) differ from it, which is why measured tuning is
 the default for this model. The step kernel integrates the same closed form over each step (conductances held at their
 value for the step; the flow is a Moebius map evaluated with a Pade approximant of tan, relative
-error below 1e-6), so its spike times do not depend on dt beyond the conductance sampling and
+error below 1.2e-6), so its spike times do not depend on dt beyond the conductance sampling and
 the one-spike-per-step limit (keep dt <= tau_ref).
 """
 
@@ -251,10 +251,10 @@ def qif_neuron(i, x, ge, gi, refr, ne, ni, ae, ai,
     yt = x_th[i] - b
     # The flow of tau dy/dt = (y^2 + 2D)/2 over time t is the Moebius map
     #   y -> (y + 2D phi) / (1 - y phi),  phi = tan(sqrt(2D) h) / sqrt(2D),  h = t / (2 tau)
-    # for either sign of D (tanh for D < 0). phi comes from the [5/4] Pade approximant of tan,
-    # a function of w = 2D h^2 alone: no sqrt, no transcendental, relative error < 1e-6 on the
-    # range used. A spike is a pole (1 - y phi <= 0, or w past the first pole of tan) or
-    # reaching y_t; only then is the exact crossing time computed.
+    # for either sign of D (tanh for D < 0). phi comes from the [7/6] Pade approximant of tan,
+    # a function of w = 2D h^2 alone: no sqrt, no transcendental, relative error < 1.2e-6 for
+    # -9 < w < (pi/2)^2 (checked against tan/tanh). A spike is a pole (1 - y phi <= 0, or w past
+    # the first pole of tan) or reaching y_t; only then is the exact crossing time computed.
     h = t / (2.0 * tau_m[i])
     w = 2.0 * D * h * h
     crossed = False
@@ -262,17 +262,21 @@ def qif_neuron(i, x, ge, gi, refr, ne, ni, ae, ai,
     if w >= 2.4674011002723395:  # (pi/2)^2: the trajectory blows up within the step
         crossed = True
     else:
-        if w > -4.0:
-            phi = h * (945.0 - 105.0 * w + w * w) / (945.0 - 420.0 * w + 15.0 * w * w)
+        # with phi = hP/Q the map is (yQ + 2D hP) / (Q - y hP): Q > 0 below the pole, so the
+        # spike test needs no division and the update one
+        if w > -9.0:
+            hp = h * (135135.0 + w * (-17325.0 + w * (378.0 - w)))
+            q = 135135.0 + w * (-62370.0 + w * (3150.0 - 28.0 * w))
         else:
             k = math.sqrt(-2.0 * D)
-            phi = math.tanh(k * h) / k
-        den = 1.0 - y * phi
-        if den <= 0.0:
+            hp = math.tanh(k * h) / k
+            q = 1.0
+        num = y * q + 2.0 * D * hp
+        den = q - y * hp
+        if den <= 0.0 or num >= yt * den:
             crossed = True
         else:
-            yn = (y + 2.0 * D * phi) / den
-            crossed = yn >= yt
+            yn = num / den
     if crossed:
         t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
         if t_hit > t:
