@@ -27,13 +27,14 @@ def run_loop(
     plant: Plant,
     controller: Controller,
     pd: TaskPD,
-    target: Callable[[np.ndarray], np.ndarray],
+    target: Callable[[np.ndarray], np.ndarray] | None,
     duration: float,
     q_start: np.ndarray,
     reference: Controller | None = None,
     on_progress: Callable[[int, int], None] | None = None,
     progress_every: int = 500,
     on_step: Callable[[int], None] | None = None,
+    target_online: Callable[[int, float, Plant], np.ndarray | tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> dict[str, np.ndarray]:
     """Run one episode; returns the log (time first axis, then batch): t, q, q_meas, x, x_des, f, tau.
 
@@ -43,18 +44,28 @@ def run_loop(
 
     A non-finite sensor reading is replaced by that coordinate's last good reading (what a
     driver does with a dropped frame) and counted in `log["sensor_faults"]` (per robot).
+
+    With `target_online(k, t, plant)` the target is asked for at each control step instead of
+    up front (`target` is then ignored and may be None): for targets that depend on the world as
+    it evolves, such as a point on a surface that is being moved, read by a motion tracker. It
+    returns x_des (B, 3), or (x_des, xdot_des) to track a moving target: the PD's damping then
+    acts on the velocity error, f* = kp (x_des - x) - kv (xdot - xdot_des).
     """
     robot = plant.robot
     dt = plant.config.control_period
     steps = int(round(duration / dt))
     B, n = plant.batch, robot.n
     t = np.arange(steps) * dt
-    x_des = target(t)  # (steps, 3)
+    if target_online is None:
+        x_des = target(t)  # (steps, 3)
+        x_des_log = np.broadcast_to(x_des[:, None, :], (steps, B, 3)).copy()
+    else:
+        x_des_log = np.empty((steps, B, 3))
     log = {
         "t": t,
         "q": np.empty((steps, B, n)),
         "q_meas": np.empty((steps, B, n)),
-        "x_des": np.broadcast_to(x_des[:, None, :], (steps, B, 3)).copy(),
+        "x_des": x_des_log,
         "f": np.empty((steps, B, 3)),
         "tau": np.empty((steps, B, n)),
     }
@@ -78,7 +89,17 @@ def run_loop(
             xb, J, _ = robot.task_terms(meas.q[b])
             x[b] = xb
             xdot[b] = J @ meas.qdot[b]
-        f = pd(x, xdot, x_des[k])
+        if target_online is None:
+            f = pd(x, xdot, x_des[k])
+        else:
+            want = target_online(k, t[k], plant)
+            if isinstance(want, tuple):
+                xd_k, vd_k = (np.broadcast_to(np.asarray(a, dtype=float), (B, 3)) for a in want)
+                f = pd(x, xdot - vd_k, xd_k)
+            else:
+                xd_k = np.broadcast_to(np.asarray(want, dtype=float), (B, 3))
+                f = pd(x, xdot, xd_k)
+            log["x_des"][k] = xd_k
         t0 = time.perf_counter()
         tau = controller(meas.q, f)
         controller_time += time.perf_counter() - t0
