@@ -224,72 +224,92 @@ def _qif_advance(y, D, t, tau):
     return y / den
 
 
-@njit(cache=True, inline="always")
-def qif_neuron(i, x, ge, gi, refr, ne, ni, ae, ai,
-               x0, w_e, w_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th, dt):
-    """One neuron i of `qif_step`, with the synaptic decay factors ae, ai = exp(-dt/tau) given.
+_POLE = 2.4674011002723395  # (pi/2)^2, the first pole of tan(sqrt(w)) / sqrt(w)
 
-    Returns the number of spikes (0.0 or 1.0). Shared by the runtime kernel and the tuning
-    measurement so both run exactly the same dynamics.
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+              tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t):
+    """The QIF pool update with the per-neuron step constants precomputed (for a fixed dt).
+
+    qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+              tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t) -> number of special neurons
+      ae, ai   exp(-dt / tau_e), exp(-dt / tau_i)
+      je, ji   w_e (1 - ae) / dt, w_i (1 - ai) / dt: conductance jump per input spike
+      inv2tau  1 / (2 tau_m)
+      s_y, s_D, s_t   (N,) float64 scratch
+    Other arguments as in `qif_step`. `qif_step` and the tuning measurement both run this, so
+    tuning and runtime share the dynamics bit for bit.
+
+    The first loop is branch-free so LLVM vectorizes it; the rare neurons that spike or sit
+    deep in inhibition (where the Pade form is not used) are redone exactly in a second loop.
+
+    The flow of tau dy/dt = (y^2 + 2D)/2 over time t is the Moebius map
+      y -> (y + 2D phi) / (1 - y phi),  phi = tan(sqrt(2D) h) / sqrt(2D),  h = t / (2 tau)
+    for either sign of D (tanh for D < 0). phi = hP(w)/Q(w) is the [7/6] Pade approximant of
+    tan, a function of w = 2D h^2 alone: no sqrt, no transcendental, relative error < 1.2e-6
+    for -9 < w < (pi/2)^2 (tests check it against tan/tanh). With it the map is
+    (yQ + 2D hP) / (Q - y hP), Q > 0 below the pole, so the spike test needs no division. A
+    spike is a pole (Q - y hP <= 0, or w past the first pole of tan) or reaching y_t; only then
+    is the exact crossing time computed.
     """
-    g_e = ge[i] * ae + ne * w_e[i] * (1.0 - ae) / dt
-    g_i = gi[i] * ai + ni * w_i[i] * (1.0 - ai) / dt
-    ge[i] = g_e
-    gi[i] = g_i
-    t = dt
-    if refr[i] > 0.0:
-        if refr[i] >= t:
-            refr[i] -= t
-            x[i] = x_reset[i]
-            return 0.0
-        t -= refr[i]
-        refr[i] = 0.0
-        x[i] = x_reset[i]
-    b = 1.0 + g_e + g_i
-    D = x0[i] + g_e * e_e[i] + g_i * e_i[i] - 0.5 * b * b
-    y = x[i] - b
-    yt = x_th[i] - b
-    # The flow of tau dy/dt = (y^2 + 2D)/2 over time t is the Moebius map
-    #   y -> (y + 2D phi) / (1 - y phi),  phi = tan(sqrt(2D) h) / sqrt(2D),  h = t / (2 tau)
-    # for either sign of D (tanh for D < 0). phi comes from the [7/6] Pade approximant of tan,
-    # a function of w = 2D h^2 alone: no sqrt, no transcendental, relative error < 1.2e-6 for
-    # -9 < w < (pi/2)^2 (checked against tan/tanh). A spike is a pole (1 - y phi <= 0, or w past
-    # the first pole of tan) or reaching y_t; only then is the exact crossing time computed.
-    h = t / (2.0 * tau_m[i])
-    w = 2.0 * D * h * h
-    crossed = False
-    yn = y
-    if w >= 2.4674011002723395:  # (pi/2)^2: the trajectory blows up within the step
-        crossed = True
-    else:
-        # with phi = hP/Q the map is (yQ + 2D hP) / (Q - y hP): Q > 0 below the pole, so the
-        # spike test needs no division and the update one
-        if w > -9.0:
-            hp = h * (135135.0 + w * (-17325.0 + w * (378.0 - w)))
-            q = 135135.0 + w * (-62370.0 + w * (3150.0 - 28.0 * w))
-        else:
-            k = math.sqrt(-2.0 * D)
-            hp = math.tanh(k * h) / k
-            q = 1.0
+    n = x.shape[0]
+    special = 0
+    for i in range(n):
+        g_e = ge[i] * ae[i] + n_exc[i] * je[i]
+        g_i = gi[i] * ai[i] + n_inh[i] * ji[i]
+        ge[i] = g_e
+        gi[i] = g_i
+        r = refr[i]
+        tr = r if r < dt else dt
+        t = dt - tr
+        refr[i] = r - tr
+        xs = x_reset[i] if r > 0.0 else x[i]
+        b = 1.0 + g_e + g_i
+        D = x0[i] + g_e * e_e[i] + g_i * e_i[i] - 0.5 * b * b
+        y = xs - b
+        h = t * inv2tau[i]
+        w = 2.0 * D * h * h
+        hp = h * (135135.0 + w * (-17325.0 + w * (378.0 - w)))
+        q = 135135.0 + w * (-62370.0 + w * (3150.0 - 28.0 * w))
         num = y * q + 2.0 * D * hp
         den = q - y * hp
-        if den <= 0.0 or num >= yt * den:
-            crossed = True
-        else:
-            yn = num / den
-    if crossed:
-        t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
-        if t_hit > t:
-            t_hit = t
-        x[i] = x_reset[i]
-        left = tau_ref[i] - (t - t_hit)
-        refr[i] = left if left > 0.0 else 0.0
-        return 1.0
-    x[i] = yn + b
-    return 0.0
+        odd = (w >= _POLE) | (w <= -9.0) | (den <= 0.0) | (num >= (x_th[i] - b) * den)
+        x[i] = (num / den + b) if t > 0.0 else x_reset[i]
+        s_y[i] = y
+        s_D[i] = D
+        s_t[i] = t
+        spiked[i] = 1.0 if odd else 0.0
+        special += 1 if odd else 0
+    if special > 0:
+        for i in range(n):
+            if spiked[i] == 0.0:
+                continue
+            y = s_y[i]
+            D = s_D[i]
+            t = s_t[i]
+            b = 1.0 + ge[i] + gi[i]
+            yt = x_th[i] - b
+            h = t * inv2tau[i]
+            if 2.0 * D * h * h <= -9.0:
+                k = math.sqrt(-2.0 * D)
+                hp = math.tanh(k * h) / k
+                num = y + 2.0 * D * hp
+                den = 1.0 - y * hp
+                if den > 0.0 and num < yt * den:
+                    x[i] = num / den + b
+                    spiked[i] = 0.0
+                    continue
+            t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
+            if t_hit > t:
+                t_hit = t
+            x[i] = x_reset[i]
+            left = tau_ref[i] - (t - t_hit)
+            refr[i] = left if left > 0.0 else 0.0
+    return special
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")
 def qif_step(x, ge, gi, refr, n_exc, n_inh,
              x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th,
              dt, spiked):
@@ -312,14 +332,22 @@ def qif_step(x, ge, gi, refr, n_exc, n_inh,
 
     Each synapse decays exactly and receives its counts at the start of the step, scaled so a
     spike's conductance integrates to w whatever dt is. The voltage is then integrated in closed
-    form with the conductances held for the step; a threshold crossing inside the step is timed
-    exactly, and the refractory period starts there.
+    form with the conductances held for the step (see `qif_block`); a threshold crossing inside
+    the step is timed exactly, and the refractory period starts there. At a fixed dt, compute
+    the constants once (`qif_constants`) and call `qif_block` instead: same numbers, no exp.
     """
-    for i in range(x.shape[0]):
-        ae = math.exp(-dt / tau_e[i])
-        ai = math.exp(-dt / tau_i[i])
-        spiked[i] = qif_neuron(i, x, ge, gi, refr, n_exc[i], n_inh[i], ae, ai,
-                               x0, w_e, w_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th, dt)
+    ae, je, ai, ji, inv2tau = qif_constants(w_e, w_i, tau_e, tau_i, tau_m, dt)
+    n = x.shape[0]
+    qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+              tau_ref, x_reset, x_th, dt, spiked, np.empty(n), np.empty(n), np.empty(n))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def qif_constants(w_e, w_i, tau_e, tau_i, tau_m, dt):
+    """(ae, je, ai, ji, inv2tau) of `qif_block` for step dt, each (N,)."""
+    ae = np.exp(-dt / tau_e)
+    ai = np.exp(-dt / tau_i)
+    return ae, w_e * (1.0 - ae) / dt, ai, w_i * (1.0 - ai) / dt, 1.0 / (2.0 * tau_m)
 
 
 @njit(cache=True, nogil=True)

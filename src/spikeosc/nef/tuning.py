@@ -5,7 +5,7 @@ neurons settle, count spikes over a window. Every (point, neuron) pair is an ind
 the neuron, so all points and neurons of a pool run at once in one compiled, thread-parallel
 loop over points. The QIF copies are fed through the encoder-FPGA spike generator
 (`spikeosc.signal.encoding`) and the same per-neuron dynamics as the runtime kernel
-(`qif_neuron`), so the measured rates carry the input spike noise and the conductance
+(`qif_block`), so the measured rates carry the input spike noise and the conductance
 fluctuations the runtime will see. The LIF takes its current directly, as in Nengo.
 
 Defaults: dt = 0.5 ms, settle 10 ms, count window 80 ms per point (rates in steps of 12.5 Hz).
@@ -23,7 +23,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from spikeosc.nef.neurons import LIF, NeurogridQIF, lif_step, qif_neuron
+from spikeosc.nef.neurons import LIF, NeurogridQIF, lif_step, qif_block, qif_constants
 from spikeosc.signal.encoding import POISSON, _poisson, _uniform, mode_code
 
 DEFAULT_DT = 5e-4
@@ -42,10 +42,11 @@ def _splitmix(z):
     return z
 
 
-@njit(cache=True, parallel=True, nogil=True)
+@njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th,
                  dt, n_settle, n_count, mode, seed, out):
     M, N = U.shape
+    ae, je, ai, ji, inv2tau = qif_constants(w_e, w_i, tau_e, tau_i, tau_m, dt)
     for m in prange(M):
         x = np.empty(N)
         ge = np.empty(N)
@@ -56,8 +57,12 @@ def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_rese
         rs = np.empty(N, dtype=np.uint64)
         re = np.empty(N)
         ri = np.empty(N)
-        ae = np.empty(N)
-        ai = np.empty(N)
+        ne = np.empty(N)
+        ni = np.empty(N)
+        spk = np.empty(N)
+        s_y = np.empty(N)
+        s_D = np.empty(N)
+        s_t = np.empty(N)
         cnt = np.zeros(N)
         base = np.uint64(seed) * np.uint64(0x100000001B3) + np.uint64(m) * np.uint64(N)
         for i in range(N):
@@ -70,24 +75,27 @@ def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_rese
             pe[i] = _uniform(rs, i)
             pi[i] = _uniform(rs, i)
             x[i] = x_reset[i] + (x_th[i] - x_reset[i]) * 0.1 * _uniform(rs, i)
-            ae[i] = math.exp(-dt / tau_e[i])
-            ai[i] = math.exp(-dt / tau_i[i])
         for k in range(n_settle + n_count):
-            for i in range(N):
-                if mode == POISSON:
-                    ne = _poisson(re[i] * dt, rs, i)
-                    ni = _poisson(ri[i] * dt, rs, i)
-                else:
+            if mode == POISSON:
+                for i in range(N):
+                    ne[i] = _poisson(re[i] * dt, rs, i)
+                    ni[i] = _poisson(ri[i] * dt, rs, i)
+            else:
+                # the FPGA's accumulate-and-fire generator, as in encode_step
+                for i in range(N):
                     p = pe[i] + re[i] * dt
-                    ne = math.floor(p)
-                    pe[i] = p - ne
+                    f = math.floor(p)
+                    pe[i] = p - f
+                    ne[i] = f
                     p = pi[i] + ri[i] * dt
-                    ni = math.floor(p)
-                    pi[i] = p - ni
-                s = qif_neuron(i, x, ge, gi, refr, ne, ni, ae[i], ai[i],
-                               x0, w_e, w_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th, dt)
-                if k >= n_settle:
-                    cnt[i] += s
+                    f = math.floor(p)
+                    pi[i] = p - f
+                    ni[i] = f
+            qif_block(x, ge, gi, refr, ne, ni, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+                      tau_ref, x_reset, x_th, dt, spk, s_y, s_D, s_t)
+            if k >= n_settle:
+                for i in range(N):
+                    cnt[i] += spk[i]
         for i in range(N):
             out[m, i] = cnt[i] / (n_count * dt)
 
