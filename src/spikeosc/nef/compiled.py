@@ -151,6 +151,7 @@ class CompiledController:
                 np.savez(fh, **arrays)
                 fh.flush()
                 os.fsync(fh.fileno())
+            _chmod_default(tmp)
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -251,3 +252,10 @@ class CompiledController:
                    outputs=tuple(header["outputs"]), pools=pools, settings=header["settings"],
                    seed=int(header["seed"]), version=header["version"],
                    build_time_s=float(header["build_time_s"]))
+
+
+def _chmod_default(path) -> None:
+    # mkstemp creates 0600; the renamed result should get the usual umask-based permissions
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)

@@ -119,9 +119,17 @@ def fig3(pool: CompiledPool, path: str | os.PathLike, output: int = 0, settings:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=90)
+        _chmod_default(tmp)
         os.replace(tmp, path)
     finally:
         plt.close(fig)
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _chmod_default(path) -> None:
+    # mkstemp creates 0600; the renamed result should get the usual umask-based permissions
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
