@@ -228,21 +228,16 @@ def test_bad_parameters_are_rejected_with_a_clear_message(lif_compiled):
         ctrl.last_spikes()
 
 
-@pytest.mark.parametrize("model", ["lif", "qif", "qif-fast-voltage"])
-def test_fast_neuron_kernels_equal_the_reference_kernels(model):
-    """The runtime's hoisted-constant kernels give the NEF module's spikes and states.
-
-    LIF is bitwise equal; QIF's closed-form voltage can differ in the last bits (LLVM schedules
-    the inlined tan/atan expression differently), so its states (after 2000 steps of amplification) are compared to 1e-6 relative,
-    its spikes exactly.
-    """
+@pytest.mark.parametrize("model", ["lif", "qif"])
+def test_runtime_neuron_steps_equal_the_reference_kernels(model):
+    """The runtime's hoisted-constant neuron steps give bitwise the NEF module's spikes and states
+    (LIF: `lif_step_fast` against `lif_step`; QIF: `qif_block` with `qif_constants` rows against
+    `qif_step`), so the network runs exactly as its tuning was measured."""
     from spikeosc.nef import neurons
     from spikeosc.runtime import fastneurons
 
     rng = np.random.default_rng(11)
     N, dt = 300, 2.5e-4
-    fast_voltage = model == "qif-fast-voltage"
-    model = model[:3]
     m = LIF() if model == "lif" else NeurogridQIF()
     params = m.sample(N, rng)
     kp = m.kernel_params(params)
@@ -250,6 +245,7 @@ def test_fast_neuron_kernels_equal_the_reference_kernels(model):
     b = {k: v.copy() for k, v in a.items()}
     sa, sb = np.zeros(N), np.zeros(N)
     idx = np.zeros(N, dtype=np.int64)
+    scratch = np.zeros((3, N))
     if model == "lif":
         C = fastneurons.lif_constants(np.vstack(kp), dt)
         J = m.current(rng.uniform(-1, 1, N), params)
@@ -260,20 +256,16 @@ def test_fast_neuron_kernels_equal_the_reference_kernels(model):
         if model == "lif":
             neurons.lif_step(a["v"], a["refr"], J, *kp, dt, sa)
             cnt = fastneurons.lif_step_fast(b["v"], b["refr"], J, C[0], C[1], C[2], dt, sb, idx)
+            np.testing.assert_array_equal(idx[:cnt], np.flatnonzero(sb))
         else:
             ne = (rng.random(N) < 0.2).astype(float)
             ni = (rng.random(N) < 0.1).astype(float)
             neurons.qif_step(a["x"], a["ge"], a["gi"], a["refr"], ne, ni, *kp, dt, sa)
-            cnt = fastneurons.qif_step_fast(b["x"], b["ge"], b["gi"], b["refr"], ne, ni, C, dt,
-                                            sb, idx, fast_voltage)
+            neurons.qif_block(b["x"], b["ge"], b["gi"], b["refr"], ne, ni, *C, dt, sb, *scratch)
         np.testing.assert_array_equal(sa, sb)
-        np.testing.assert_array_equal(idx[:cnt], np.flatnonzero(sb))
         total += sa.sum()
     for key in a:
-        if model == "lif":
-            np.testing.assert_array_equal(a[key], b[key])
-        else:
-            np.testing.assert_allclose(a[key], b[key], rtol=1e-6, atol=1e-9)
+        np.testing.assert_array_equal(a[key], b[key])
     assert total > 100
 
 

@@ -1,11 +1,13 @@
-"""Runtime versions of the neuron step kernels, with the per-neuron constants of a fixed dt hoisted.
+"""Runtime neuron steps with the per-neuron constants of a fixed dt hoisted out of the step.
 
-`spikeosc.nef.neurons.lif_step` and `qif_step` recompute exp(-dt/tau) for every neuron at every
-step; at a fixed dt those factors are per-neuron constants. These kernels take them precomputed
-(`lif_constants`, `qif_constants`) and otherwise evaluate the same expressions in the same order,
-so their results equal the reference kernels': bitwise for LIF, and for QIF the same spikes
-with voltages equal to the last bits (LLVM orders the inlined closed form slightly differently);
-tests/test_runtime.py checks both. The LIF gain is the larger: off the refractory period, which is most steps, a neuron's update
+LIF: `spikeosc.nef.neurons.lif_step` recomputes exp(-dt/tau_rc) for every neuron at every step;
+`lif_step_fast` takes it precomputed (`lif_constants`) and otherwise evaluates the same
+expressions in the same order, so it is bitwise equal (tests/test_runtime.py checks it); off
+the refractory period, most steps, a neuron's update is one multiply-add and a compare.
+
+QIF: the NEF module's `qif_block` already takes its constants precomputed and is what the
+measured tuning runs, so the runtime calls it directly; `qif_constants` lays those constants
+out as rows of one array for the kernel. The LIF gain is the larger: off the refractory period, which is most steps, a neuron's update
 is one multiply-add and a compare instead of an exp.
 """
 
@@ -16,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from spikeosc.nef.neurons import _qif_advance, _qif_time_to_threshold
+from spikeosc.nef.neurons import qif_constants as _nef_qif_constants
 
 
 @njit(cache=True)
@@ -36,10 +38,13 @@ def lif_constants(kernel_params: np.ndarray, dt: float) -> np.ndarray:
 
 
 def qif_constants(kernel_params: np.ndarray, dt: float) -> np.ndarray:
-    """(15, N): the 11 QIF kernel parameters, then ae, 1 - ae, ai, 1 - ai for this dt."""
-    ae = _decay(float(dt), np.ascontiguousarray(kernel_params[3]))
-    ai = _decay(float(dt), np.ascontiguousarray(kernel_params[4]))
-    return np.ascontiguousarray(np.vstack([kernel_params, ae, 1.0 - ae, ai, 1.0 - ai]))
+    """(12, N) rows in `qif_block`'s order: ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+    tau_ref, x_reset, x_th, from the 11 `NeurogridQIF.kernel_params` rows, for step dt."""
+    k = [np.ascontiguousarray(r) for r in kernel_params]
+    x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th = k
+    ae, je, ai, ji, inv2tau = _nef_qif_constants(w_e, w_i, tau_e, tau_i, tau_m, float(dt))
+    return np.ascontiguousarray(np.vstack([ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m, tau_ref,
+                                           x_reset, x_th]))
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -85,98 +90,4 @@ def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked, idx):
         elif vn < 0.0:
             vn = 0.0
         v[i] = vn
-    return count
-
-
-_HALF_PI_SAFE = 1.2  # addition-theorem path only for angle steps well below pi/2
-
-
-@njit(cache=True, inline="always")
-def _qif_advance_or_fire(y, yt, D, t, tau):
-    """(y after t, False) when tau dy/dt = (y^2 + 2D)/2 stays below yt for t, else (0, True).
-
-    D > 0: y = a tan(phi), phi advances by a t / (2 tau); tan(phi + th) = (Y + T) / (1 - Y T).
-    D < 0: y = -k tanh(.) below k, -k coth(.) above; tanh(A + B) likewise. A blow-up shows as
-    the denominator changing sign, and tan, tanh are monotone there, so "reaches yt within t"
-    is "the advanced value passes yt or blows up". |D| ~ 0 and large angle steps return
-    fires=True, which sends the caller to the reference formulas.
-    """
-    h = t / (2.0 * tau)
-    if D > 1e-12:
-        a = math.sqrt(2.0 * D)
-        th = a * h
-        if th >= _HALF_PI_SAFE:
-            return 0.0, True
-        T = math.tan(th)
-        Y = y / a
-        den = 1.0 - Y * T
-        if den <= 0.0:
-            return 0.0, True
-        yn = a * (Y + T) / den
-        return yn, yn >= yt
-    if D < -1e-12:
-        k = math.sqrt(-2.0 * D)
-        Tb = math.tanh(k * h)
-        if y > k:
-            A = -k / y  # y = -k / tanh(atanh(A) + k h)
-            den = A + Tb
-            if den >= 0.0:
-                return 0.0, True
-            yn = -k * (1.0 + A * Tb) / den
-            return yn, yn >= yt
-        if y > -k:
-            A = -y / k  # y = -k tanh(atanh(A) + k h), settles towards -k, never fires
-            return -k * (A + Tb) / (1.0 + A * Tb), False
-        return 0.0, True  # below -k: rare (strong inhibition); use the reference
-    return 0.0, True
-
-
-@njit(cache=True, nogil=True, inline="always")
-def qif_step_fast(x, ge, gi, refr, n_exc, n_inh, C, dt, spiked, idx, fast_voltage):
-    """`qif_step` with the synaptic decays precomputed; C is `qif_constants` (15, N).
-
-    fast_voltage: advance the voltage with one tan/tanh by the addition theorems
-    (`_qif_advance_or_fire`) instead of the reference's three to four inverse-trig calls, and
-    fall back to the reference closed form only on steps that fire. Same trajectory to rounding;
-    a spike can move by one step only when the threshold is met within rounding of the step end.
-    Spiking neurons are listed in idx[:count]; returns count.
-    """
-    count = 0
-    x0, w_e, w_i, tau_m, tau_ref = C[0], C[1], C[2], C[5], C[6]
-    e_e, e_i, x_reset, x_th = C[7], C[8], C[9], C[10]
-    ae, ome, ai, omi = C[11], C[12], C[13], C[14]
-    for i in range(x.shape[0]):
-        g_e = ge[i] * ae[i] + n_exc[i] * w_e[i] * ome[i] / dt
-        g_i = gi[i] * ai[i] + n_inh[i] * w_i[i] * omi[i] / dt
-        ge[i] = g_e
-        gi[i] = g_i
-        spiked[i] = 0.0
-        t = dt
-        if refr[i] > 0.0:
-            if refr[i] >= t:
-                refr[i] -= t
-                x[i] = x_reset[i]
-                continue
-            t -= refr[i]
-            refr[i] = 0.0
-            x[i] = x_reset[i]
-        b = 1.0 + g_e + g_i
-        D = x0[i] + g_e * e_e[i] + g_i * e_i[i] - 0.5 * b * b
-        y = x[i] - b
-        yt = x_th[i] - b
-        if fast_voltage:
-            yn, fires = _qif_advance_or_fire(y, yt, D, t, tau_m[i])
-            if not fires:
-                x[i] = yn + b
-                continue
-        t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
-        if t_hit <= t:
-            spiked[i] = 1.0
-            idx[count] = i
-            count += 1
-            x[i] = x_reset[i]
-            left = tau_ref[i] - (t - t_hit)
-            refr[i] = left if left > 0.0 else 0.0
-        else:
-            x[i] = _qif_advance(y, D, t, tau_m[i]) + b
     return count

@@ -6,8 +6,8 @@ Per-neuron constants (encoders, drive gains, model parameters) are shared by the
 compiled file); per-robot state is (B, ...), batch first. The model's parameters travel as one
 (n_params, N) array whose rows are passed to the step kernel in its documented order, so a single
 compiled kernel serves both neuron models (``model`` selects the branch) and caches to disk.
-The neuron steps are `spikeosc.runtime.fastneurons`, bitwise equal to the NEF module's kernels
-with the fixed-dt constants hoisted.
+The neuron steps are the NEF module's kernels with the fixed-dt constants hoisted
+(`spikeosc.runtime.fastneurons`): bitwise the same spikes as `lif_step` / `qif_step`.
 
 Per robot and control period:
   1. scale the pool inputs to [-1, 1]; a NaN keeps the last valid scaled value (the pool centre
@@ -33,7 +33,8 @@ import numba
 import numpy as np
 from numba.experimental import jitclass
 
-from spikeosc.runtime.fastneurons import lif_step_fast, qif_step_fast
+from spikeosc.nef.neurons import qif_block
+from spikeosc.runtime.fastneurons import lif_step_fast
 from spikeosc.signal.decoding import decode_listed
 from spikeosc.signal.encoding import encode_step, split_drive
 from spikeosc.signal.filters import lowpass_step
@@ -43,9 +44,9 @@ MODEL_CODE = {"lif": 0, "qif": 1}
 INPUT_CODE = {"deterministic": 0, "poisson": 1}
 # state rows per model: LIF (v, refr); QIF (x, ge, gi, refr, phase_e, phase_i)
 N_STATE = {"lif": 2, "qif": 6}
-# drive rows: 0 the held drive u; QIF also 1, 2 its excitatory / inhibitory input rates [Hz]
-# and 3, 4 the step's input spike counts
-N_DRIVE = {"lif": 1, "qif": 5}
+# drive rows: 0 the held drive u; QIF also 1, 2 its excitatory / inhibitory input rates [Hz],
+# 3, 4 the step's input spike counts and 5-7 qif_block's scratch
+N_DRIVE = {"lif": 1, "qif": 8}
 
 
 @numba.njit(inline="always")
@@ -113,8 +114,15 @@ def robot_period(b, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, 
         else:
             encode_step(D[1, b], D[2, b], S[4, b], S[5, b], enc_rng[b], dt, input_mode,
                         D[3, b], D[4, b])
-            cnt = qif_step_fast(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b], P, dt, row,
-                                idx, True)
+            special = qif_block(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b],
+                                P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
+                                P[10], P[11], dt, row, D[5, b], D[6, b], D[7, b])
+            cnt = 0
+            if special > 0:  # only "special" neurons can have spiked
+                for i in range(row.shape[0]):
+                    if row[i] > 0.0:
+                        idx[cnt] = i
+                        cnt += 1
         spike_count[b] += cnt
         if record:
             for i in range(row.shape[0]):
