@@ -5,11 +5,12 @@ needs the neuron kernels and the compiled file, never imports sympy.
 """
 
 from spikeosc.nef.compiled import CompiledController, CompiledFileError, CompiledPool
-from spikeosc.nef.neurons import LIF, MODELS, NeurogridQIF, lif_step, model_from_config, qif_step
+from spikeosc.nef.neurons import (LIF, MODELS, NeurogridQIF, lif_step, model_from_config, qif_block,
+                                  qif_constants, qif_step)
 
 __all__ = ["LIF", "MODELS", "NeurogridQIF", "CompiledController", "CompiledFileError",
            "CompiledPool", "build_neurobot", "compile_controller", "lif_step", "qif_step",
-           "model_from_config"]
+           "model_from_config", "qif_block", "qif_constants"]
 
 
 def __getattr__(name):
