@@ -68,7 +68,7 @@ class NeuralController:
         number of robots B stepped together; B = 1 is not special.
     dt : float, default 0.5 ms
         neural time step. The neuron kernels integrate each step in closed form (LIF exactly, QIF
-        exactly at the step's conductances), so dt sets how finely input spikes and conductance
+        at the step's conductances to ~1e-6), so dt sets how finely input spikes and conductance
         changes are sampled, not a stability limit. 0.5 ms is the NEF build's tuning step
         (`spikeosc.nef.tuning.DEFAULT_DT`), so the network runs as its decoders were measured;
         it is 1/10 of the QIF synaptic time constant (5 ms) and 1/8 of tau_m (4 ms), below the
@@ -87,10 +87,13 @@ class NeuralController:
     usb_period : float, default 1 ms
         USB bulk-transfer period; 0 means every step is delivered at once.
     filter_tau : float, default 10 ms
-        host exponential filter per output stream. The paper does not give it; 10 ms keeps the
-        relative spike noise of a few-kHz output stream near 10 % (std ~ 1/sqrt(2 tau r)) while
-        staying well inside the PD loop's ~100 ms closed-loop time scale (kp = 60 N/m on
-        0.5-2.4 kg). A study on reaching should confirm it.
+        host exponential filter per output stream. The paper does not give it; 10 ms is the
+        delay a PD loop with ~0.5-1 s closed-loop periods (kp = 60 N/m on 0.5-2.4 kg) barely
+        notices. Its cost is noise: on the compiled Neurobot (5 x 256, constant input) the
+        torque noise SD is ~0.1 N m per joint with exact decoding but ~0.7-1.2 N m (QIF) and
+        ~0.3 N m (LIF) with probabilistic decoding, as the Poisson estimate
+        scale^2 * sum_i a_i m_i/256 / (2 tau) predicts; SD goes as 1/sqrt(tau). The reaching
+        study should pick it.
     input_mode : "deterministic" | "poisson", default "deterministic"
         encoder FPGA spike generation for QIF pools (LIF pools take their current directly).
     seed : int, default 0
