@@ -26,9 +26,17 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--source", choices=["factor", "table1"], default="factor")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--robustness", default=None, metavar="FILE",
+                    help="only re-measure a compiled file's held-out error at other dt / input modes")
+    ap.add_argument("--timing-repeats", type=int, default=3,
+                    help="repeats of the 5 x 256 measured-tuning timing (min is reported)")
     args = ap.parse_args()
 
     from spikeosc.nef.compile import compile_controller
+
+    if args.robustness:
+        robustness(args.robustness)
+        return
 
     if args.source == "factor":
         from spikeosc.factor import factor_robot
@@ -68,9 +76,51 @@ def main() -> None:
                 for i, p in enumerate(c.pools):
                     cells = "  ".join(f"{o} {e:5.2f}%" for o, e in zip(p.outputs, p.decode_error))
                     print(f"      pool {i} {{{', '.join(p.domain)}}}: {cells}   reg {p.info['reg']:.0e}")
+    # measured tuning alone for the paper's controller (5 pools x 256 neurons x 10^3 mesh points)
+    from spikeosc.nef.tuning import measured_rates, pool_drive
+
+    c = compile_controller(fac, neurons=256, tuning="analytic", n_test=10)
+    walls, cpus = [], []
+    for _ in range(args.timing_repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        for p in c.pools:
+            m = p.model()
+            measured_rates(m, p.params, pool_drive(m, p.encoders, p.mesh))
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    steps = sum(p.mesh.shape[0] * p.n_neurons for p in c.pools) * 180
+    print(f"measured tuning 5 x 256 x 1000 points: wall min {min(walls):.2f} s (all {np.round(walls, 2)}), "
+          f"cpu {min(cpus):.2f} s = {1e9 * min(cpus) / steps:.1f} ns per neuron-step, "
+          f"load {os.getloadavg()[0]:.2f}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
+
+
+def robustness(path: str) -> None:
+    """Decoders fit at build time, scored on fresh held-out points measured other ways."""
+    from spikeosc.nef.compile import _lambdify, decode_error_pct
+    from spikeosc.nef.compiled import CompiledController
+    from spikeosc.nef.tuning import measured_rates, pool_drive
+
+    c = CompiledController.load(path)
+    cases = [("dt 0.5 ms", dict(dt=5e-4)), ("dt 0.25 ms", dict(dt=2.5e-4)), ("dt 0.1 ms", dict(dt=1e-4)),
+             ("poisson input", dict(input_mode="poisson")), ("1 s window", dict(t_window=1.0))]
+    print("held-out RMSE % of range; columns:", " | ".join(n for n, _ in cases), "| closed form")
+    rng = np.random.default_rng(99)
+    for i, p in enumerate(c.pools):
+        m = p.model()
+        f = _lambdify(p.domain, p.functions)
+        S = rng.uniform(-1, 1, (300, p.dim))
+        Y = f(p.unscale(S))
+        U = pool_drive(m, p.encoders, S)
+        cells = []
+        for _, kw in cases:
+            A = measured_rates(m, p.params, U, seed=5, **kw)
+            cells.append(decode_error_pct(A @ p.decoders, Y, p.function_ranges))
+        cells.append(decode_error_pct(m.rates(U, p.params) @ p.decoders, Y, p.function_ranges))
+        print(f"pool {i} {{{', '.join(p.domain)}}}: " + " | ".join(
+            " ".join(f"{e:.2f}" for e in cell) for cell in cells))
 
 
 if __name__ == "__main__":
