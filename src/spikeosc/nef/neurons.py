@@ -42,10 +42,11 @@ The time T to go from the reset y_r = x_reset - b to the threshold y_t = x_th - 
 
 and the rate is 1 / (tau_ref + T). `rates` uses the mean conductances g = w * r; the measured
 rates (spiking input, fluctuating conductances) differ from it, which is why measured tuning is
-the default for this model. The step kernel integrates the same closed form over each step (conductances held at their
-value for the step; the flow is a Moebius map evaluated with a Pade approximant of tan, relative
-error below 1.2e-6), so its spike times do not depend on dt beyond the conductance sampling and
-the one-spike-per-step limit (keep dt <= tau_ref).
+the default for this model. The step kernel integrates the same closed form over each step
+(conductances held for the step; the flow is a Moebius map evaluated with a Pade approximant of
+tan, relative error below 1.2e-6), so its spike times do not depend on dt beyond the conductance
+sampling and the one-spike-per-step limit (keep dt <= tau_ref): decoders fit at dt = 0.5 ms
+score the same at 0.25 and 0.1 ms (benchmarks/bench_encoders.py --robustness).
 """
 
 from __future__ import annotations
