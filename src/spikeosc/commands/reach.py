@@ -56,6 +56,7 @@ def reach(
     dt: float = typer.Option(None, help="neural time step (s); default the runtime's"),
     filter_tau: float = typer.Option(None, help="host spike filter time constant (s)"),
     latency: float = typer.Option(None, help="USB buffer latency (s)"),
+    backend: str = typer.Option("spikeosc", help="network runner for --controller neural: spikeosc or nengo"),
     json: bool = typer.Option(False, "--json", help="print the metrics JSON to stdout instead of the table"),
 ) -> None:
     """Reach to random goals in task space and measure tracking against the desired path."""
@@ -85,7 +86,7 @@ def reach(
         from spikeosc.experiments.neural import NeuralOptions, run_neural_reach
 
         opts = NeuralOptions(neurons=neurons, neuron=neuron, encoders=encoders, tuning=tuning, decode=decode,
-                             dt=dt, filter_tau=filter_tau, latency=latency)
+                             dt=dt, filter_tau=filter_tau, latency=latency, backend=backend)
         try:
             with progress_bar("reaching (neural)", steps) as update:
                 result, written = run_neural_reach(rm, opts, seed, reach_cfg, pcfg, out, controller_file,

@@ -25,6 +25,7 @@ class NeuralOptions:
     latency: float | None = None
     usb_period: float | None = None
     input_mode: str = "deterministic"
+    backend: str = "spikeosc"  # or "nengo": the same compiled network stepped by nengo.Simulator
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -55,10 +56,30 @@ def load_compiled(path: str | Path):
     return CompiledController.load(path)
 
 
-def make_runtime(compiled, opts: NeuralOptions, seed: int, record: bool = False, batch: int = 1):
+BACKENDS = ("spikeosc", "nengo")
+
+
+def make_runtime(compiled, opts: NeuralOptions, seed: int, record: bool = False, batch: int = 1,
+                 control_period: float = 1e-3):
+    """The network runner: our batched runtime, or Nengo stepping the same compiled network.
+
+    The Nengo backend decodes with float weights and has no USB model (its signal path is the
+    runtime's decode="exact", latency = one dt), so --decode/--latency do not apply to it.
+    """
+    if opts.backend == "nengo":
+        from spikeosc.interop.nengo import NengoController
+
+        if batch != 1:
+            raise ValueError("the nengo backend runs one robot per simulator (batch 1)")
+        dt = opts.dt or (1e-3 if compiled.pools[0].neuron == "lif" else 2.5e-4)
+        return NengoController(compiled, dt=dt, control_period=control_period,
+                               filter_tau=opts.filter_tau or 0.01, seed=seed, record=record)
+    if opts.backend != "spikeosc":
+        raise ValueError(f"unknown backend {opts.backend!r}; expected one of {', '.join(BACKENDS)}")
     from spikeosc.runtime import NeuralController
 
-    return NeuralController(compiled, batch=batch, seed=seed, record=record, **opts.runtime_kwargs())
+    return NeuralController(compiled, batch=batch, seed=seed, record=record, control_period=control_period,
+                            **opts.runtime_kwargs())
 
 
 class SpikeRecorder:
@@ -94,7 +115,7 @@ def raster_figure(times, neurons, ctrl, log, window: tuple[float, float], out: P
     offs = ctrl.pool_offsets
     for p in range(len(offs) - 1):
         sel = (neurons >= offs[p]) & (neurons < offs[p + 1])
-        ax_r.scatter(times[sel], neurons[sel], s=0.3, color=f"C{p}", marker="|", linewidths=0.4, rasterized=True)
+        ax_r.plot(times[sel], neurons[sel], ",", color=f"C{p}", alpha=0.6, rasterized=True)
         ax_r.text(window[1], 0.5 * (offs[p] + offs[p + 1]), f" pool {p}", va="center", fontsize=8, color=f"C{p}")
     ax_r.set_ylim(0, offs[-1])
     ax_r.set_ylabel("neuron")
@@ -137,7 +158,7 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
         log(f"built the controller ({opts.neurons} {opts.neuron} neurons per pool) in {time.perf_counter() - t0:.1f} s")
         compiled.save(out / "controller.npz")
         source = str(out / "controller.npz")
-    ctrl = make_runtime(compiled, opts, seed, record=True)
+    ctrl = make_runtime(compiled, opts, seed, record=True, control_period=plant_cfg.control_period)
     seg = reach_cfg.reach_time + reach_cfg.hold_time
     r = 1 if reach_cfg.n_reaches > 1 else 0
     k0 = int(round(r * seg / plant_cfg.control_period))
