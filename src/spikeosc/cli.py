@@ -29,6 +29,7 @@ def _root() -> None:
 
 COMMAND_MODULES = (
     "spikeosc.commands.reach",
+    "spikeosc.commands.draw",
     "spikeosc.commands.sweep",
     "spikeosc.commands.factor",
     "spikeosc.commands.build",

@@ -1,0 +1,129 @@
+"""`spikeosc draw`: draw a shape with a pen on a surface that is being shaken (paper IV.A)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from spikeosc.cli import UserError, app
+from spikeosc.commands.common import progress_bar, stderr, stdout
+from spikeosc.experiments.io import OutputError, ensure_writable_dir, to_json
+
+CONTROLLERS = ("neural", "analytical")
+
+
+def draw_table(m: dict, title: str) -> Table:
+    table = Table(title=title)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_row("in-plane RMSE (mm)", f"{m['inplane_rmse_m'] * 1e3:.2f}")
+    table.add_row("in-plane max error (mm)", f"{m['inplane_max_error_m'] * 1e3:.2f}")
+    table.add_row("time in contact (%)", f"{100 * m['contact_fraction']:.1f}")
+    table.add_row("lift-offs (>= 10 ms)", str(m["lift_offs"]))
+    table.add_row("normal force mean / std / max (N)",
+                  f"{m['normal_force_mean_n']:.2f} / {m['normal_force_std_n']:.2f} / {m['normal_force_max_n']:.2f}")
+    table.add_row("peak end-effector speed (m/s)", f"{m['peak_ee_speed_m_s']:.3f}")
+    table.add_row("surface peak displacement (cm)", f"{m['surface_peak_displacement_m'] * 100:.1f}")
+    table.add_row("stable", "yes" if m["stable"] else "NO: " + ", ".join(k for k, v in m["stability_checks"].items() if not v))
+    table.caption = (f"{m['shape']} under {m['perturbation']}; {m['sim_time_s']:.0f} s of robot time in "
+                     f"{m['wall_time_s']:.1f} s; seed {m['seed']}")
+    return table
+
+
+@app.command()
+def draw(
+    shape: str = typer.Option("circle", help="circle, square, star, figure-eight, or a .json/.csv polyline file"),
+    perturb: str = typer.Option("random:0.05", help="surface motion: none, step:A[:AXES[:PERIOD]], sine:A:F[:AXES], "
+                                                    "random:A[:FC[:AXES]] (A in m, at most 0.05; F, FC in Hz)"),
+    controller: str = typer.Option("neural", help=f"one of: {', '.join(CONTROLLERS)}"),
+    seed: int = typer.Option(0, help="seed for the perturbation and the network's randomness"),
+    out: Path = typer.Option(Path("out/draw"), help="directory for metrics.json, log.npz, drawing.png, scene.xml"),
+    video: bool = typer.Option(False, "--video", help="also render drawing.mp4 offscreen (MUJOCO_GL egl or osmesa)"),
+    duration: float = typer.Option(12.0, help="robot time (s), including 1.5 s for the pen to land"),
+    speed: float = typer.Option(0.05, help="drawing speed along the shape (m/s)"),
+    size: float = typer.Option(0.04, help="half the shape's larger extent (m), at most 0.06"),
+    neurons: int = typer.Option(256, help="neurons per pool when building the network"),
+    controller_file: Path = typer.Option(None, help="compiled controller (spikeosc build); default: build one now"),
+    decode: str = typer.Option("probabilistic", help="decoder FPGA mode: probabilistic, quantized or exact"),
+    json: bool = typer.Option(False, "--json", help="print the metrics JSON to stdout instead of the table"),
+) -> None:
+    """Draw a shape on a surface that a shaker moves around, and measure tracking and contact."""
+    from dataclasses import replace
+
+    from spikeosc.control.drawing import DrawingError, make_shape, parse_perturbation
+    from spikeosc.experiments.draw import DrawConfig, render_video, run_draw, write_draw_outputs
+    from spikeosc.sim.plant import PlantConfig
+
+    if controller not in CONTROLLERS:
+        raise UserError(f"unknown controller {controller!r}; expected one of {', '.join(CONTROLLERS)}")
+    if neurons < 1:
+        raise UserError(f"--neurons must be a positive number of neurons per pool, got {neurons}")
+    cfg = replace(DrawConfig(), shape=shape, perturb=perturb, duration=duration, speed=speed, size=size)
+    try:
+        make_shape(shape, size, speed)
+        parse_perturbation(perturb)
+        cfg.validate()
+    except (DrawingError, ValueError) as exc:
+        raise UserError(str(exc)) from None
+    try:
+        out = ensure_writable_dir(out)
+    except OutputError as exc:
+        raise UserError(str(exc)) from None
+    pcfg = PlantConfig()
+    steps = int(round(duration / pcfg.control_period))
+    extra: dict = {}
+    reference = None
+    if controller == "analytical":
+        from spikeosc.control.osc import AnalyticalController
+        from spikeosc.robots.model import RobotModel
+
+        ctrl = AnalyticalController(RobotModel.builtin("neurobot"))
+    else:
+        import time
+
+        from spikeosc.control.osc import AnalyticalController
+        from spikeosc.experiments.neural import NeuralOptions, compile_for, load_compiled, make_runtime
+        from spikeosc.robots.model import RobotModel
+
+        rm = RobotModel.builtin("neurobot")
+        opts = NeuralOptions(neurons=neurons, decode=decode)
+        try:
+            if controller_file is not None:
+                compiled = load_compiled(controller_file)
+                source = str(controller_file)
+            else:
+                t0 = time.perf_counter()
+                with progress_bar("building the network", 1):
+                    compiled = compile_for(rm, opts, seed)
+                stderr.print(f"built the controller ({neurons} neurons per pool) in {time.perf_counter() - t0:.1f} s")
+                compiled.save(out / "controller.npz")
+                source = str(out / "controller.npz")
+            ctrl = make_runtime(compiled, opts, seed)
+        except (ValueError, OSError) as exc:
+            raise UserError(str(exc)) from None
+        reference = AnalyticalController(rm)
+        extra = {"neural": opts.to_dict(), "controller_file": source,
+                 "compiled_settings": getattr(compiled, "settings", {})}
+    with progress_bar(f"drawing ({controller})", steps) as update:
+        result = run_draw(ctrl, controller, seed, out, cfg, pcfg, reference=reference, on_progress=update,
+                          extra_params=extra)
+    if controller == "neural":
+        result.metrics["neurons_per_pool"] = int(ctrl.pool_sizes[0])
+        result.metrics["total_neurons"] = int(ctrl.n_neurons)
+    written = write_draw_outputs(result, out, f"neurobot draws a {result.metrics['shape']}: {controller} controller, "
+                                              f"seed {seed}")
+    if video:
+        with progress_bar("rendering drawing.mp4", 1):
+            path, message = render_video(out)
+        (stderr.print if path else stderr.print)(("" if path else "warning: ") + message)
+        if path:
+            written["video"] = [str(path)]
+    doc = {"metrics": result.metrics, "params": result.params, "outputs": written}
+    if json:
+        print(to_json(doc))
+    else:
+        stdout.print(draw_table(result.metrics, f"draw: neurobot, {controller} controller"))
+        stderr.print(f"wrote {out}/metrics.json, log.npz, drawing.png/svg, scene.xml"
+                     + (", drawing.mp4" if "video" in written else ""))
