@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test setup clean
+.PHONY: run test setup clean video-deps
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,3 +23,14 @@ test: $(STAMP)
 
 clean:
 	rm -rf $(VENV) out
+
+# Offscreen rendering for `spikeosc draw --video` (not needed by the tests): MuJoCo's EGL and
+# OSMesa backends need the Debian GL libraries. Installs only what is missing; run as root.
+GL_PACKAGES := libegl1 libgl1-mesa-dri libosmesa6
+video-deps:
+	@missing=""; for p in $(GL_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing:$$missing"; apt-get update -qq && apt-get install -y --no-install-recommends $$missing; \
+	else echo "GL libraries present: $(GL_PACKAGES)"; fi
