@@ -198,3 +198,24 @@ def test_cli_draw_errors(tmp_path, capsys, args, message):
     assert main(["draw", "--out", str(tmp_path / "o"), *args]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_short_neural_drawing(tmp_path):
+    """A small spiking network (64 neurons per pool) draws for a few seconds under a shaken surface.
+
+    The decoder FPGA runs in its 8-bit `quantized` mode: with the Bernoulli sampling of the
+    `probabilistic` mode the torque noise (about 1 N m per joint at 256 neurons) lifts the pen
+    off the surface most of the time (see the drawing experiment's notes)."""
+    from spikeosc.experiments.neural import NeuralOptions, compile_for, make_runtime
+
+    rm = RobotModel.builtin()
+    opts = NeuralOptions(neurons=64, decode="quantized")
+    ctrl = make_runtime(compile_for(rm, opts, 1), opts, 1)
+    cfg = DrawConfig(perturb="random:0.03", duration=4.0)
+    r = run_draw(ctrl, "neural", 1, tmp_path, cfg, reference=AnalyticalController(rm))
+    m = r.metrics
+    assert m["stable"]
+    assert m["contact_fraction"] > 0.8
+    assert m["inplane_rmse_m"] < 0.02
+    write_draw_outputs(r, tmp_path, "neural test")
+    assert (tmp_path / "drawing.png").stat().st_size > 10_000
