@@ -22,6 +22,7 @@ def draw_table(m: dict, title: str) -> Table:
     table.add_row("in-plane max error (mm)", f"{m['inplane_max_error_m'] * 1e3:.2f}")
     table.add_row("time in contact (%)", f"{100 * m['contact_fraction']:.1f}")
     table.add_row("lift-offs (>= 10 ms)", str(m["lift_offs"]))
+    table.add_row("pen height p95 / max (mm)", f"{m['pen_height_p95_m'] * 1e3:.2f} / {m['pen_height_max_m'] * 1e3:.2f}")
     table.add_row("normal force mean / std / max (N)",
                   f"{m['normal_force_mean_n']:.2f} / {m['normal_force_std_n']:.2f} / {m['normal_force_max_n']:.2f}")
     table.add_row("peak end-effector speed (m/s)", f"{m['peak_ee_speed_m_s']:.3f}")

@@ -209,6 +209,7 @@ def draw_metrics(log: dict[str, np.ndarray], cfg: DrawConfig, plant_cfg: PlantCo
         "ee_speed_bounded": peak_ee_speed < MAX_EE_SPEED,
         "torque_bounded": sat_frac < MAX_TORQUE_SATURATION,
     }
+    height = log["pen_local"][sel, b, 2] - cfg.scene.pen_radius
     disp = log["surface_origin"][:, b] - log["surface_origin"][0, b]
     f_draw = fn[sel]
     # Lift-offs: contact lost for at least 10 ms in a row.
@@ -224,6 +225,9 @@ def draw_metrics(log: dict[str, np.ndarray], cfg: DrawConfig, plant_cfg: PlantCo
         "inplane_max_error_m": float(np.max(err)),
         "inplane_mean_error_m": float(np.mean(err)),
         "contact_fraction": float(np.mean(c)),
+        # The pen tip's height above the surface (m): how far a lift-off goes.
+        "pen_height_p95_m": float(np.percentile(height, 95)),
+        "pen_height_max_m": float(np.max(height)),
         "lift_offs": int(lifts),
         "normal_force_mean_n": float(np.mean(f_draw)),
         "normal_force_std_n": float(np.std(f_draw)),

@@ -44,7 +44,7 @@ def render(out: Path, fps: int = 30) -> Path:
     m.vis.global_.offwidth = max(m.vis.global_.offwidth, WIDTH)
     m.vis.global_.offheight = max(m.vis.global_.offheight, HEIGHT)
     m.vis.headlight.ambient[:] = [0.35, 0.35, 0.35]
-    m.vis.headlight.diffuse[:] = [0.6, 0.6, 0.6]
+    m.vis.headlight.diffuse[:] = [0.45, 0.45, 0.45]
     d = mujoco.MjData(m)
     log = np.load(out / "log.npz")
     t = log["t"]
@@ -66,7 +66,8 @@ def render(out: Path, fps: int = 30) -> Path:
     side.distance, side.azimuth, side.elevation = 0.8, -130.0, -30.0
     top = mujoco.MjvCamera()
     top.type = mujoco.mjtCamera.mjCAMERA_FREE
-    top.distance, top.azimuth, top.elevation = 0.42, -90.0, -89.0
+    # Azimuth 90 looking straight down: +x to the right, +y up, as in drawing.png.
+    top.distance, top.azimuth, top.elevation = 0.42, 90.0, -89.9
     path = out / "drawing.mp4"
     tmp = out / ".drawing.tmp.mp4"
     writer = imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7, macro_block_size=16,
