@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "spikeosc.commands.factor",
     "spikeosc.commands.build",
     "spikeosc.commands.export",
+    "spikeosc.commands.bench",
 )
 
 
