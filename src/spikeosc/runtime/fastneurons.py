@@ -53,9 +53,29 @@ def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked, idx):
 
     Also lists the neurons that spiked in idx[:count] and returns count, so the decoder visits
     only those instead of scanning every neuron.
+
+    Two passes, because most neurons on most steps only decay toward J: the first does that
+    branch-free for every neuron (so it vectorizes) and marks the "special" ones -- refractory
+    or crossing threshold -- in idx; the second runs `lif_step`'s full arithmetic on those
+    alone, in index order (the decoder's random draws follow that order). A special neuron's
+    state is left untouched by the first pass, so both passes together compute exactly what
+    the one-pass loop did. idx doubles as the mark array: pass two writes idx[count] with
+    count <= i only after reading mark i.
     """
+    n = v.shape[0]
+    for i in range(n):
+        vi = v[i]
+        Ji = J[i]
+        vn = Ji + (vi - Ji) * decay[i]
+        special = (refr[i] > 0.0) | (vn >= 1.0)
+        vc = vn if vn >= 0.0 else 0.0
+        v[i] = vi if special else vc
+        spiked[i] = 0.0
+        idx[i] = 1 if special else 0
     count = 0
-    for i in range(v.shape[0]):
+    for i in range(n):
+        if idx[i] == 0:
+            continue
         vi = v[i]
         Ji = J[i]
         if refr[i] <= 0.0:
@@ -74,7 +94,6 @@ def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked, idx):
             if refr[i] < 0.0:
                 refr[i] = 0.0
             vn = Ji + (vi - Ji) * math.exp(-t / tau_rc[i])
-        spiked[i] = 0.0
         if vn >= 1.0:
             r = (Ji - 1.0) / (Ji - vi)
             t_after = t + tau_rc[i] * math.log(r) if r > 0.0 else 0.0
