@@ -54,6 +54,8 @@ def build(
     out: Path = typer.Option(Path("controller.npz"), help="compiled controller file to write"),
     n_mesh: int = typer.Option(10, "--n-mesh", help="mesh points per input"),
     reg: float = typer.Option(None, help="ridge as a fraction of the max rate (default: validated)"),
+    noise_t_avg: float = typer.Option(0.3, help="averaging time (s) of the spike noise weighed against static "
+                                      "error when validating reg; 0 = static error only"),
     input_mode: str = typer.Option("deterministic", "--input-mode", help="encoder FPGA spikes: deterministic or poisson"),
     max_dim: int = typer.Option(3, "--max-dim", help="largest pool dimension of the factorization"),
     joint_range: float = typer.Option(30.0, "--joint-range", help="each q ranges over +-DEG degrees"),
@@ -74,6 +76,8 @@ def build(
         raise UserError(f"--n-mesh must be at least 2, got {n_mesh}")
     if reg is not None and not (reg >= 0 and math.isfinite(reg)):
         raise UserError(f"--reg must be a non-negative number, got {reg}")
+    if not (noise_t_avg >= 0 and math.isfinite(noise_t_avg)):
+        raise UserError(f"--noise-t-avg must be a non-negative number of seconds, got {noise_t_avg}")
     if seed < 0:
         raise UserError(f"--seed must be non-negative, got {seed}")
     if out.exists() and out.is_dir():
@@ -91,6 +95,7 @@ def build(
     with progress_bar("compiling pools", len(fz.pools), enabled=not quiet) as update:
         ctrl = compile_controller(fz, neurons=neurons, neuron=neuron, encoders=encoders,
                                   tuning=tuning, seed=seed, n_mesh=n_mesh, reg=reg,
+                                  noise_t_avg=noise_t_avg or None,
                                   input_mode=input_mode, progress=update)
     ctrl.settings["factor_time_s"] = t_factor
     ctrl.settings.update({"max_dim": max_dim, "joint_range_deg": joint_range, "force_range": force_range})

@@ -16,6 +16,14 @@ from spikeosc.nef.solvers import LstsqL2, choose_reg
 from spikeosc.nef.tuning import (DEFAULT_DT, DEFAULT_SETTLE, DEFAULT_WINDOW, mesh,
                                  response_matrix)
 
+# Time over which spike noise in the decoded torques matters when `reg` is chosen: a few of the
+# closed loop's time constants (kp = 60 N/m on 0.5-2.4 kg gives 5-11 rad/s, ~0.1-0.2 s), over
+# which the arm itself averages the torque noise. See solvers.spike_noise_var. Measured on
+# Neurobot (256 QIF/pool, 20 reaches): static-only validation picks reg ~0.003 and the reaching
+# RMSE is 1.1-1.6x the analytical controller's; 0.3 s picks reg 0.03 (static error <= 2.1 %)
+# and gives 0.92-1.02x; 0.1 s picks reg 0.1 (lower torque noise, but static error 4.5 %).
+DEFAULT_NOISE_T_AVG = 0.3
+
 ENCODER_METHODS = ("basis-pursuit", "random")
 TUNING_METHODS = ("measured", "analytic")
 
@@ -75,7 +83,9 @@ def compile_pool(pool, **kwargs) -> CompiledPool:
 def _compile_pool(pool, *, neurons: int = 256, neuron: str = "qif", encoders: str = "basis-pursuit",
                  tuning: str = "measured", rng: np.random.Generator, n_mesh: int = 10,
                  reg: float | None = None, candidates: int = 4, n_test: int = 300,
-                 neuron_config: dict | None = None, tuning_kwargs: dict | None = None) -> CompiledPool:
+                 neuron_config: dict | None = None, tuning_kwargs: dict | None = None,
+                 noise_t_avg: float | None = DEFAULT_NOISE_T_AVG,
+                 noise_mode: str = "probabilistic") -> CompiledPool:
     if neuron not in MODELS:
         raise ValueError(f"unknown neuron {neuron!r}; expected one of {', '.join(MODELS)}")
     if encoders not in ENCODER_METHODS:
@@ -119,7 +129,7 @@ def _compile_pool(pool, *, neurons: int = 256, neuron: str = "qif", encoders: st
 
     reg_errs = None
     if reg is None:
-        reg, reg_errs = choose_reg(A, Y, rng=rng)
+        reg, reg_errs = choose_reg(A, Y, rng=rng, noise_t_avg=noise_t_avg, noise_mode=noise_mode)
     dec = LstsqL2(reg=reg)(A, Y)
 
     # held-out error: random points inside the domain, rates measured the same way
@@ -154,6 +164,8 @@ def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
                        n_test: int = 300, neuron_config: dict | None = None,
                        tuning_dt: float = DEFAULT_DT, t_settle: float = DEFAULT_SETTLE,
                        t_window: float = DEFAULT_WINDOW, input_mode: str = "deterministic",
+                       noise_t_avg: float | None = DEFAULT_NOISE_T_AVG,
+                       noise_mode: str = "probabilistic",
                        progress: Callable[[int, int], None] | None = None) -> CompiledController:
     """Compile every pool of `factorization` into spiking neurons.
 
@@ -167,6 +179,8 @@ def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
       3. Measure the response matrix A on the mesh (`measured`: spiking neurons driven through
          the encoder-FPGA spike path, settle then count; `analytic`: closed-form rates).
       4. Choose the ridge `reg` (fraction of the max rate) by 5-fold validation on the mesh,
+         scoring held-out error plus the spike noise the decoders would inject through the
+         decoder FPGA (`noise_mode`) over `noise_t_avg` seconds (None: static error only),
          unless given, and solve the L2 decoders on A.
       5. Score: measure the rates at n_test random points inside the domain the same way and
          report the RMSE of each decoded sub-function as a % of its range.
@@ -186,7 +200,8 @@ def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
         pools.append(compile_pool(pool, neurons=neurons, neuron=neuron, encoders=encoders,
                                   tuning=tuning, rng=rng, n_mesh=n_mesh, reg=reg,
                                   candidates=candidates, n_test=n_test,
-                                  neuron_config=neuron_config, tuning_kwargs=tk))
+                                  neuron_config=neuron_config, tuning_kwargs=tk,
+                                  noise_t_avg=noise_t_avg, noise_mode=noise_mode))
         if progress is not None:
             progress(i + 1, n)
     settings = {
@@ -194,6 +209,7 @@ def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
         "n_mesh": int(n_mesh), "reg": reg, "candidates": int(candidates), "n_test": int(n_test),
         "neuron_config": neuron_config or {}, "tuning_dt": tuning_dt, "t_settle": t_settle,
         "t_window": t_window, "input_mode": input_mode,
+        "noise_t_avg": noise_t_avg, "noise_mode": noise_mode,
         "max_dim": int(getattr(factorization, "max_dim", 0) or 0),
     }
     return CompiledController(
