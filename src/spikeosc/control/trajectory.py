@@ -24,8 +24,12 @@ class ReachConfig:
     n_reaches: int = 10
     reach_time: float = 3.0
     hold_time: float = 3.0
-    goal_limit_deg: float = 25.0
-    path_limit_deg: float = 28.0
+    # The neural domain is |q_i| <= 30 deg (paper III.B). Goals and paths keep 6-10 deg inside
+    # it: tracking errors and spike noise move the arm a few degrees off the desired path, and
+    # beyond the domain the pools saturate while Neurobot's counterweighted upper arm (an
+    # inverted pendulum: Gamma_g1 = -1.026 sin q1) keeps pulling outward.
+    goal_limit_deg: float = 20.0
+    path_limit_deg: float = 24.0
     start_q: tuple[float, ...] | None = None  # defaults to q = 0
 
     def to_dict(self) -> dict:

@@ -111,7 +111,10 @@ def raster_figure(times, neurons, ctrl, log, window: tuple[float, float], out: P
 
     from spikeosc.experiments.figures import _save
 
-    fig, (ax_r, ax_t) = plt.subplots(2, 1, figsize=(10, 7), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]})
+    n_tau = log["tau"].shape[2]
+    fig, axs = plt.subplots(1 + n_tau, 1, figsize=(10, 4.5 + 1.3 * n_tau), sharex=True,
+                            gridspec_kw={"height_ratios": [3] + [1] * n_tau})
+    ax_r = axs[0]
     offs = ctrl.pool_offsets
     for p in range(len(offs) - 1):
         sel = (neurons >= offs[p]) & (neurons < offs[p + 1])
@@ -119,17 +122,18 @@ def raster_figure(times, neurons, ctrl, log, window: tuple[float, float], out: P
         ax_r.text(window[1], 0.5 * (offs[p] + offs[p + 1]), f" pool {p}", va="center", fontsize=8, color=f"C{p}")
     ax_r.set_ylim(0, offs[-1])
     ax_r.set_ylabel("neuron")
-    ax_r.set_title(f"spikes of {len(offs) - 1} pools x {ctrl.pool_sizes[0]} neurons during one reach")
+    ax_r.set_title(f"Fig. 1B: spikes of {len(offs) - 1} pools x {ctrl.pool_sizes[0]} neurons during one reach")
     t = log["t"]
     sel = (t >= window[0]) & (t < window[1])
-    for j in range(log["tau"].shape[2]):
-        ax_t.plot(t[sel], log["tau"][sel, 0, j], color=f"C{j}", lw=0.8, label=f"tau{j} neural")
+    for j, ax in enumerate(axs[1:]):
+        ax.plot(t[sel], log["tau"][sel, 0, j], color=f"C{j}", lw=0.7, label="neural")
         if "tau_ref" in log:
-            ax_t.plot(t[sel], log["tau_ref"][sel, 0, j], "--", color="k", lw=0.8, label="analytical" if j == 0 else None)
-    ax_t.set_ylabel("torque (N m)")
-    ax_t.set_xlabel("time (s)")
-    ax_t.legend(fontsize=7, ncol=4, loc="upper right")
-    ax_t.set_xlim(*window)
+            ax.plot(t[sel], log["tau_ref"][sel, 0, j], color="k", lw=0.9, label="analytical, same state")
+        ax.set_ylabel(f"tau{j} (N m)")
+        ax.grid(alpha=0.3)
+    axs[1].legend(fontsize=7, ncol=2, loc="upper right")
+    axs[-1].set_xlabel("time (s)")
+    axs[-1].set_xlim(*window)
     fig.tight_layout()
     return _save(fig, out, "raster")
 
