@@ -101,3 +101,16 @@ def test_two_pass_lif_step_equals_the_reference_at_1ms_with_changing_input():
     for key in a:
         np.testing.assert_array_equal(a[key], b[key])
     assert spikes > 1000
+
+
+def test_threaded_fast_loop_equals_serial(robot):
+    comp = make_compiled(LIF(), n=64)
+    logs = []
+    for par in (False, True):
+        ctrl = NeuralController(comp, batch=3, seed=2)
+        plant = Plant(robot, EXACT, batch=3)
+        logs.append(FastLoop(plant, ctrl, TaskPD(Gains()), parallel=par).run(
+            _target(robot, 3), 0.1, np.zeros(3)))
+        logs[-1]["spikes"] = ctrl.spike_counts.copy()
+    for key in ("q", "tau", "f", "spikes"):
+        np.testing.assert_array_equal(logs[0][key], logs[1][key], err_msg=key)

@@ -27,11 +27,13 @@ import ctypes
 import glob
 import os
 import time
+from collections import namedtuple
 
 import mujoco
 import numba
 import numpy as np
 from numba import types
+from llvmlite import ir
 from numba.extending import intrinsic
 
 from spikeosc.control.osc import AnalyticalController, TaskPD
@@ -51,28 +53,58 @@ def _libmujoco() -> ctypes.CDLL:
 
 
 _lib = _libmujoco()
-_vp, _i = ctypes.c_void_p, ctypes.c_int
 
 
-def _fn(name, *argtypes):
-    f = getattr(_lib, name)
-    f.argtypes, f.restype = list(argtypes), None
-    return f
+def _addr(name: str) -> int:
+    return ctypes.cast(getattr(_lib, name), ctypes.c_void_p).value
 
 
-mj_step = _fn("mj_step", _vp, _vp)
-mj_kinematics = _fn("mj_kinematics", _vp, _vp)
-mj_comPos = _fn("mj_comPos", _vp, _vp)
-mj_comVel = _fn("mj_comVel", _vp, _vp)
-mj_jacSite = _fn("mj_jacSite", _vp, _vp, _vp, _vp, _i)
-mj_rne = _fn("mj_rne", _vp, _vp, _i, _vp)
+# MuJoCo entry points as plain addresses, passed to the kernels as data: a ctypes function
+# object referenced as a global would keep Numba from caching the compiled loop to disk.
+FN = np.array([_addr(n) for n in ("mj_step", "mj_kinematics", "mj_comPos", "mj_comVel",
+                                  "mj_jacSite", "mj_rne")], dtype=np.int64)
+_STEP, _KIN, _COMPOS, _COMVEL, _JACSITE, _RNE = range(6)
 
 
 @intrinsic
-def _voidp(typingctx, addr):
+def _call_md(typingctx, fn, m, d):
+    """void f(const mjModel*, mjData*) at address fn."""
     def codegen(context, builder, sig, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.voidptr))
-    return types.voidptr(addr), codegen
+        vp = ir.IntType(8).as_pointer()
+        fty = ir.FunctionType(ir.VoidType(), [vp, vp])
+        f = builder.inttoptr(args[0], fty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp)])
+        return context.get_dummy_value()
+    return types.none(fn, m, d), codegen
+
+
+@intrinsic
+def _call_jacsite(typingctx, fn, m, d, jacp, site):
+    """mj_jacSite(m, d, jacp, NULL, site)."""
+    def codegen(context, builder, sig, args):
+        vp = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fty = ir.FunctionType(ir.VoidType(), [vp, vp, vp, vp, i32])
+        f = builder.inttoptr(args[0], fty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
+                         builder.inttoptr(args[3], vp), ir.Constant(vp, None),
+                         builder.trunc(args[4], i32)])
+        return context.get_dummy_value()
+    return types.none(fn, m, d, jacp, site), codegen
+
+
+@intrinsic
+def _call_rne(typingctx, fn, m, d, out):
+    """mj_rne(m, d, 0, out)."""
+    def codegen(context, builder, sig, args):
+        vp = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fty = ir.FunctionType(ir.VoidType(), [vp, vp, i32, vp])
+        f = builder.inttoptr(args[0], fty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
+                         ir.Constant(i32, 0), builder.inttoptr(args[3], vp)])
+        return context.get_dummy_value()
+    return types.none(fn, m, d, out), codegen
 
 
 @intrinsic
@@ -101,7 +133,7 @@ def _addresses(ds) -> np.ndarray:
 
 
 @numba.njit(inline="always")
-def _host(mh, h, b, qm, qd, qpos_adr, dof_adr, Ainv, site, nv, nq, jacp, x, J, G, want_g):
+def _host(fn, mh, h, b, qm, qd, qpos_adr, dof_adr, Ainv, site, nv, nq, jacp, x, J, G, want_g):
     """x, J (and Gamma_g) at measured q, as RobotModel.task_terms computes them."""
     n = qpos_adr.shape[0]
     hp = _arr(h[_QPOS], nq)
@@ -111,9 +143,9 @@ def _host(mh, h, b, qm, qd, qpos_adr, dof_adr, Ainv, site, nv, nq, jacp, x, J, G
         hp[qpos_adr[i]] = qpos[i]
     for i in range(nv):
         hv[i] = 0.0
-    mj_kinematics(_voidp(mh), _voidp(h[_DATA]))
-    mj_comPos(_voidp(mh), _voidp(h[_DATA]))
-    mj_jacSite(_voidp(mh), _voidp(h[_DATA]), jacp.ctypes.data, _voidp(0), site)
+    _call_md(fn[_KIN], mh, h[_DATA])
+    _call_md(fn[_COMPOS], mh, h[_DATA])
+    _call_jacsite(fn[_JACSITE], mh, h[_DATA], jacp.ctypes.data, site)
     xs = _arr(h[_XPOS] + 24 * site, 3)
     for i in range(3):
         x[b, i] = xs[i]
@@ -123,154 +155,224 @@ def _host(mh, h, b, qm, qd, qpos_adr, dof_adr, Ainv, site, nv, nq, jacp, x, J, G
             Jd[r, i] = jacp[r * nv + dof_adr[i]]
     J[b] = np.dot(Jd, Ainv)
     if want_g:
-        mj_comVel(_voidp(mh), _voidp(h[_DATA]))
+        _call_md(fn[_COMVEL], mh, h[_DATA])
         bias = np.empty(nv)
-        mj_rne(_voidp(mh), _voidp(h[_DATA]), 0, bias.ctypes.data)
+        _call_rne(fn[_RNE], mh, h[_DATA], bias.ctypes.data)
         bd = np.empty(n)
         for i in range(n):
             bd[i] = bias[dof_adr[i]]
         G[b] = np.dot(Ainv.T, bd)
 
 
-@numba.njit
-def _episode(ctrl_kind, net, mp, mh, pa, ha, B, steps, x_des, qpos_adr, dof_adr, A, Ainv, site, nv,
-             nq, kp, kv, flim, clipped, clip_comp, substeps, torque_limit, tl_on, motor_on, tau_lin,
-             nu, gear, fr_on, delta, v_scale, q_on, res, cp, vel_on, alpha, fault_on, fault_u,
-             qm, qd, qd_est, last_q, last_qd, q_prev, faults, log_q, log_qm, log_f, log_tau):
+@numba.njit(nogil=True, cache=True)
+def _robot_step(k, b, tid, fn, ctrl_kind, net, k_net, mp, mh, pa, ha, x_des, qpos_adr, dof_adr, A, Ainv,
+                site, nv, nq, kp, kv, flim, clipped, clip_comp, substeps, torque_limit, tl_on,
+                motor_on, tau_lin, nu, gear, fr_on, any_delta, delta, v_scale, q_on, res, cp,
+                vel_on, alpha, fault_on, fault_u, qm, qd, qd_est, last_q, last_qd, q_prev, faults,
+                x, J, G, f, tau, log_q, log_qm, log_f, log_tau):
+    """One control step of robot b (run_loop's body, then Plant.step); False on a bad torque."""
     n = qpos_adr.shape[0]
     jacp = np.empty(3 * nv)
+    bad_any = False
+    for i in range(n):
+        if not (np.isfinite(qm[b, i]) and np.isfinite(qd[b, i])):
+            qm[b, i] = last_q[b, i]
+            qd[b, i] = last_qd[b, i]
+            bad_any = True
+    if bad_any:
+        faults[b] += 1
+    for i in range(n):
+        last_q[b, i] = qm[b, i]
+        last_qd[b, i] = qd[b, i]
+    _host(fn, mh, ha[tid], b, qm, qd, qpos_adr, dof_adr, Ainv, site, nv, nq, jacp, x, J, G,
+          ctrl_kind == 1)
+    xdot = np.dot(J[b], qd[b])
+    over = False
+    for i in range(3):
+        fi = kp[i] * (x_des[k, i] - x[b, i]) - kv[i] * xdot[i]
+        if abs(fi) > flim:
+            over = True
+            clip_comp[b, i] += 1
+            fi = flim if fi > 0 else -flim
+        f[b, i] = fi
+    if over:
+        clipped[b] += 1
+    if ctrl_kind == 1:
+        t = np.dot(J[b].T, f[b])
+        for i in range(n):
+            tau[b, i] = t[i] + G[b, i]
+    else:
+        nq_in = qm.shape[1]
+        for i in range(nq_in):
+            net.u[b, i] = qm[b, i]
+        for i in range(3):
+            net.u[b, nq_in + i] = f[b, i]
+        kernels.robot_period(
+            b, net.model, net.input_mode, net.u, net.in_idx, net.in_dim, net.lo,
+            net.inv_half_span, net.s, net.sat, net.nan, net.bad_steps, net.enc,
+            net.neuron_pool, net.pool_start, net.g, net.c, net.S, net.D, net.P, net.enc_rng,
+            net.dt, net.n_sub, net.spiked, net.dec_mode, net.stream_start, net.n_out,
+            net.weight, net.mag, net.rng, net.ring, net.delays, k_net, net.play, net.a_filt,
+            net.xf, net.scale, net.stream_torque, net.torque, net.record, net.raster,
+            net.spike_count)
+        for i in range(n):
+            tau[b, i] = net.torque[b, i]
+    p = pa[b]
+    pq = _arr(p[_QPOS], nq)
+    pv = _arr(p[_QVEL], nv)
+    qt = np.empty(n)
+    for i in range(n):
+        qt[i] = pq[qpos_adr[i]]
+    log_q[k, b] = np.dot(A, qt)
+    ok = True
+    for i in range(n):
+        log_qm[k, b, i] = qm[b, i]
+        log_tau[k, b, i] = tau[b, i]
+        if not np.isfinite(tau[b, i]):
+            ok = False
+    for i in range(3):
+        log_f[k, b, i] = f[b, i]
+    if not ok:
+        return False  # the Python side raises Plant's error
+    # ---- plant: Plant.delivered_torque, then Plant.step's inputs
+    td = np.empty(n)
+    for i in range(n):
+        ti = tau[b, i]
+        if tl_on:
+            ti = min(max(ti, -torque_limit[i]), torque_limit[i])
+        if motor_on and tau_lin > 0:
+            u = abs(ti) / tau_lin
+            if u < 1.0:
+                ti = np.sign(ti) * tau_lin * (2.0 * u * u - u ** 3.0)
+        td[i] = ti
+    qf = _arr(p[_QFRC], nv)
+    tq = np.zeros(n)
+    if nu > 0:
+        c = _arr(p[_CTRL], nu)
+        for i in range(n):
+            c[i] = td[i] / gear[i]
+    else:
+        tq = np.dot(td, A)
+        for i in range(n):
+            qf[dof_adr[i]] = tq[i]
+    if fr_on and any_delta:
+        vd = np.empty(n)
+        for i in range(n):
+            vd[i] = pv[dof_adr[i]]
+        v = np.dot(A, vd)
+        w = np.empty(n)
+        for i in range(n):
+            w[i] = -delta[i] * (1.0 - np.exp(-abs(v[i]) / v_scale))
+        extra = np.dot(A.T, w)
+        for i in range(n):
+            qf[dof_adr[i]] = extra[i] if nu > 0 else tq[i] + extra[i]
+    for s in range(substeps):
+        _call_md(fn[_STEP], mp, p[_DATA])
+    # ---- Plant._measure
+    for i in range(n):
+        qt[i] = pq[qpos_adr[i]]
+    qn = np.dot(A, qt)
+    if q_on:
+        for i in range(n):
+            qn[i] = np.rint(qn[i] / res) * res
+    if q_on or vel_on:
+        for i in range(n):
+            raw = (qn[i] - q_prev[b, i]) / cp
+            qd_est[b, i] = qd_est[b, i] + alpha * (raw - qd_est[b, i])
+    else:
+        for j in range(n):
+            qt[j] = pv[dof_adr[j]]
+        qd_est[b] = np.dot(A, qt)
+    for i in range(n):
+        q_prev[b, i] = qn[i]
+        qm[b, i] = qn[i]
+        qd[b, i] = qd_est[b, i]
+    if fault_on:
+        for i in range(n):
+            if fault_u[k, b, i] < 0.0:  # pre-drawn: negative marks a fault
+                qm[b, i] = np.nan
+                qd[b, i] = np.nan
+    return True
+
+
+# The same episode loop twice, serial and threaded over robots (numba parallelizes a prange
+# only in the function compiled with parallel=True, and a factory closure would not cache to
+# disk); the network travels as a namedtuple of its arrays, not the runtime's jitclass, so both
+# cache too.
+@numba.njit(cache=True, nogil=True)
+def _episode_serial(fn, ctrl_kind, net, k0, mp, mh, pa, ha, B, steps, x_des, qpos_adr,
+                  dof_adr, A, Ainv, site, nv, nq, kp, kv, flim, clipped, clip_comp, substeps,
+                  torque_limit, tl_on, motor_on, tau_lin, nu, gear, fr_on, delta, v_scale, q_on,
+                  res, cp, vel_on, alpha, fault_on, fault_u, qm, qd, qd_est, last_q, last_qd,
+                  q_prev, faults, log_q, log_qm, log_f, log_tau):
+    n = qpos_adr.shape[0]
     x = np.empty((B, 3))
     J = np.empty((B, 3, n))
     G = np.zeros((B, n))
     f = np.empty((B, 3))
     tau = np.empty((B, n))
-    AT = A.T
+    good = np.ones(B, dtype=np.bool_)
     any_delta = False
     for i in range(n):
         if delta[i] != 0.0:
             any_delta = True
     for k in range(steps):
+        k_net = k0 + k * net.n_sub
         for b in range(B):
-            bad_any = False
-            for i in range(n):
-                if not (np.isfinite(qm[b, i]) and np.isfinite(qd[b, i])):
-                    qm[b, i] = last_q[b, i]
-                    qd[b, i] = last_qd[b, i]
-                    bad_any = True
-            if bad_any:
-                faults[b] += 1
-            for i in range(n):
-                last_q[b, i] = qm[b, i]
-                last_qd[b, i] = qd[b, i]
-            _host(mh, ha[0], b, qm, qd, qpos_adr, dof_adr, Ainv, site, nv, nq, jacp, x, J, G,
-                  ctrl_kind == 1)
-            xdot = np.dot(J[b], qd[b])
-            over = False
-            for i in range(3):
-                fi = kp[i] * (x_des[k, i] - x[b, i]) - kv[i] * xdot[i]
-                if abs(fi) > flim:
-                    over = True
-                    clip_comp[i] += 1
-                    fi = flim if fi > 0 else -flim
-                f[b, i] = fi
-            if over:
-                clipped[0] += 1
-            if ctrl_kind == 1:
-                t = np.dot(J[b].T, f[b])
-                for i in range(n):
-                    tau[b, i] = t[i] + G[b, i]
-        if ctrl_kind == 0:
-            nq_in = qm.shape[1]
-            for b in range(B):
-                for i in range(nq_in):
-                    net.u[b, i] = qm[b, i]
-                for i in range(3):
-                    net.u[b, nq_in + i] = f[b, i]
-            kernels.control_period_serial(
-                net.model, net.input_mode, net.u, net.in_idx, net.in_dim, net.lo,
-                net.inv_half_span, net.s, net.sat, net.nan, net.bad_steps, net.enc,
-                net.neuron_pool, net.pool_start, net.g, net.c, net.S, net.D, net.P, net.enc_rng,
-                net.dt, net.n_sub, net.spiked, net.dec_mode, net.stream_start, net.n_out,
-                net.weight, net.mag, net.rng, net.ring, net.delays, net.k, net.play, net.a_filt,
-                net.xf, net.scale, net.stream_torque, net.torque, net.record, net.raster,
-                net.spike_count)
-            net.k += net.n_sub
-            for b in range(B):
-                for i in range(n):
-                    tau[b, i] = net.torque[b, i]
+            tid = 0
+            good[b] = _robot_step(
+                k, b, tid, fn, ctrl_kind, net, k_net, mp, mh, pa, ha, x_des, qpos_adr, dof_adr, A,
+                Ainv, site, nv, nq, kp, kv, flim, clipped, clip_comp, substeps,
+                torque_limit, tl_on, motor_on, tau_lin, nu, gear, fr_on, any_delta, delta,
+                v_scale, q_on, res, cp, vel_on, alpha, fault_on, fault_u, qm, qd, qd_est,
+                last_q, last_qd, q_prev, faults, x, J, G, f, tau, log_q, log_qm, log_f,
+                log_tau)
         for b in range(B):
-            p = pa[b]
-            pq = _arr(p[_QPOS], nq)
-            pv = _arr(p[_QVEL], nv)
-            qt = np.empty(n)
-            for i in range(n):
-                qt[i] = pq[qpos_adr[i]]
-            log_q[k, b] = np.dot(A, qt)
-            for i in range(n):
-                log_qm[k, b, i] = qm[b, i]
-                log_tau[k, b, i] = tau[b, i]
-                if not np.isfinite(tau[b, i]):
-                    return k  # the Python side raises Plant's error
-            for i in range(3):
-                log_f[k, b, i] = f[b, i]
-            # ---- plant: Plant.delivered_torque, then Plant.step's inputs
-            td = np.empty(n)
-            for i in range(n):
-                ti = tau[b, i]
-                if tl_on:
-                    ti = min(max(ti, -torque_limit[i]), torque_limit[i])
-                if motor_on and tau_lin > 0:
-                    u = abs(ti) / tau_lin
-                    if u < 1.0:
-                        ti = np.sign(ti) * tau_lin * (2.0 * u * u - u ** 3.0)
-                td[i] = ti
-            qf = _arr(p[_QFRC], nv)
-            if nu > 0:
-                c = _arr(p[_CTRL], nu)
-                for i in range(n):
-                    c[i] = td[i] / gear[i]
-            else:
-                tq = np.dot(td, A)
-                for i in range(n):
-                    qf[dof_adr[i]] = tq[i]
-            if fr_on and any_delta:
-                vd = np.empty(n)
-                for i in range(n):
-                    vd[i] = pv[dof_adr[i]]
-                v = np.dot(A, vd)
-                w = np.empty(n)
-                for i in range(n):
-                    w[i] = -delta[i] * (1.0 - np.exp(-abs(v[i]) / v_scale))
-                extra = np.dot(AT, w)
-                for i in range(n):
-                    qf[dof_adr[i]] = extra[i] if nu > 0 else tq[i] + extra[i]
-            for s in range(substeps):
-                mj_step(_voidp(mp), _voidp(p[_DATA]))
-            # ---- Plant._measure
-            for i in range(n):
-                qt[i] = pq[qpos_adr[i]]
-            qn = np.dot(A, qt)
-            if q_on:
-                for i in range(n):
-                    qn[i] = np.rint(qn[i] / res) * res
-            if q_on or vel_on:
-                for i in range(n):
-                    raw = (qn[i] - q_prev[b, i]) / cp
-                    qd_est[b, i] = qd_est[b, i] + alpha * (raw - qd_est[b, i])
-            else:
-                for j in range(n):
-                    qt[j] = pv[dof_adr[j]]
-                qd_est[b] = np.dot(A, qt)
-            for i in range(n):
-                q_prev[b, i] = qn[i]
-                qm[b, i] = qn[i]
-                qd[b, i] = qd_est[b, i]
-            if fault_on:
-                for i in range(n):
-                    if fault_u[k, b, i] < 0.0:  # pre-drawn: negative marks a fault
-                        qm[b, i] = np.nan
-                        qd[b, i] = np.nan
+            if not good[b]:
+                return k
     return steps
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _episode_parallel(fn, ctrl_kind, net, k0, mp, mh, pa, ha, B, steps, x_des, qpos_adr,
+                  dof_adr, A, Ainv, site, nv, nq, kp, kv, flim, clipped, clip_comp, substeps,
+                  torque_limit, tl_on, motor_on, tau_lin, nu, gear, fr_on, delta, v_scale, q_on,
+                  res, cp, vel_on, alpha, fault_on, fault_u, qm, qd, qd_est, last_q, last_qd,
+                  q_prev, faults, log_q, log_qm, log_f, log_tau):
+    n = qpos_adr.shape[0]
+    x = np.empty((B, 3))
+    J = np.empty((B, 3, n))
+    G = np.zeros((B, n))
+    f = np.empty((B, 3))
+    tau = np.empty((B, n))
+    good = np.ones(B, dtype=np.bool_)
+    any_delta = False
+    for i in range(n):
+        if delta[i] != 0.0:
+            any_delta = True
+    for k in range(steps):
+        k_net = k0 + k * net.n_sub
+        for b in numba.prange(B):
+            tid = numba.get_thread_id()  # host scratch per thread, never shared
+            good[b] = _robot_step(
+                k, b, tid, fn, ctrl_kind, net, k_net, mp, mh, pa, ha, x_des, qpos_adr, dof_adr, A,
+                Ainv, site, nv, nq, kp, kv, flim, clipped, clip_comp, substeps,
+                torque_limit, tl_on, motor_on, tau_lin, nu, gear, fr_on, any_delta, delta,
+                v_scale, q_on, res, cp, vel_on, alpha, fault_on, fault_u, qm, qd, qd_est,
+                last_q, last_qd, q_prev, faults, x, J, G, f, tau, log_q, log_qm, log_f,
+                log_tau)
+        for b in range(B):
+            if not good[b]:
+                return k
+    return steps
+
+
+NetArrays = namedtuple("NetArrays", [name for name in kernels.NET_NAMES if name != "k"])
+
+
+def _net_arrays(net) -> NetArrays:
+    """The runtime jitclass's fields as a tuple; arrays share memory with the jitclass."""
+    return NetArrays(*[getattr(net, name) for name in NetArrays._fields])
 
 
 class FastLoop:
@@ -279,9 +381,12 @@ class FastLoop:
     plant : Plant, any PlantConfig; its MjData (one per robot) are stepped in place.
     controller : NeuralController (same batch) or AnalyticalController.
     pd : TaskPD; its clip counters are updated as run_loop's are.
+    parallel : numba threads over robots (one MuJoCo data and network per robot, so results
+        are the same either way). Opt-in: on the shared 2-core machine other jobs often hold
+        the cores, and threads then slow B = 100 down.
     """
 
-    def __init__(self, plant: Plant, controller, pd: TaskPD):
+    def __init__(self, plant: Plant, controller, pd: TaskPD, parallel: bool = False):
         if isinstance(controller, NeuralController):
             if controller.batch != plant.batch:
                 raise ValueError(f"controller batch {controller.batch} != plant batch {plant.batch}")
@@ -295,7 +400,9 @@ class FastLoop:
         self.plant, self.controller, self.pd = plant, controller, pd
         robot = plant.robot
         # one scratch MjData of the robot's own model for the host's kinematics, like task_terms
-        self._host_data = [mujoco.MjData(robot.model)]
+        self.parallel = bool(parallel)
+        threads = numba.config.NUMBA_NUM_THREADS if self.parallel else 1
+        self._host_data = [mujoco.MjData(robot.model) for _ in range(threads)]
 
     def run(self, target, duration: float, q_start) -> dict[str, np.ndarray]:
         plant, pd, robot, cfg = self.plant, self.pd, self.plant.robot, self.plant.config
@@ -321,15 +428,17 @@ class FastLoop:
         qd = np.ascontiguousarray(meas.qdot, dtype=float)
         tau_f = cfg.velocity_filter_tau
         alpha = 1.0 if tau_f <= 0 else dt / (tau_f + dt)
-        net = self.controller._net if self.kind == 0 else _null_net()
-        clipped = np.zeros(1, dtype=np.int64)
-        clip_comp = np.zeros(3, dtype=np.int64)
+        jnet = self.controller._net if self.kind == 0 else _null_net()
+        net, k0 = _net_arrays(jnet), int(jnet.k)
+        clipped = np.zeros(B, dtype=np.int64)
+        clip_comp = np.zeros((B, 3), dtype=np.int64)
         gear = np.ascontiguousarray(m.actuator_gear[:, 0]) if m.nu else np.ones(n)
         qd_est = np.array(plant._qdot_est, dtype=float)
         q_prev = np.array(plant._q_meas_prev, dtype=float)
         t0 = time.perf_counter()
-        done = _episode(
-            self.kind, net, m._address, robot.model._address, _addresses(plant.data),
+        episode = _episode_parallel if self.parallel else _episode_serial
+        done = episode(
+            FN, self.kind, net, k0, m._address, robot.model._address, _addresses(plant.data),
             _addresses(self._host_data), B, steps, x_des, robot.qpos_adr, robot.dof_adr,
             np.ascontiguousarray(robot.A), np.ascontiguousarray(robot.Ainv), robot.site_id,
             m.nv, m.nq, pd.kp, pd.kv, float(pd.gains.force_limit), clipped, clip_comp,
@@ -343,13 +452,14 @@ class FastLoop:
         if done < steps:
             raise ValueError(f"non-finite torque command {log['tau'][done].tolist()} sent to the plant")
         pd.steps += steps * B
-        pd.clipped_steps += int(clipped[0])
-        pd.clipped_components += clip_comp
+        pd.clipped_steps += int(clipped.sum())
+        pd.clipped_components += clip_comp.sum(axis=0)
         plant.time += steps * dt
         plant._qdot_est, plant._q_meas_prev = qd_est, q_prev
         if self.kind == 0:
             c = self.controller
             c._k += steps * c.n_sub
+            jnet.k = k0 + steps * c.n_sub
             c.steps += steps
         log["sensor_faults"] = faults
         log["controller_time_s"] = np.array(np.nan)  # not separable inside one compiled call
