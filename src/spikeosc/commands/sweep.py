@@ -53,6 +53,8 @@ def sweep(
     model: Path = typer.Option(None, help="an MJCF file instead of a built-in robot"),
     neuron: str = typer.Option("qif", help="neuron model: qif or lif"),
     decode: str = typer.Option("probabilistic", help="decoder FPGA mode"),
+    filter_tau: float = typer.Option(None, help="host spike filter time constant (s); default the runtime's"),
+    dt: float = typer.Option(None, help="neural time step (s); default the runtime's"),
     json: bool = typer.Option(False, "--json", help="print sweep.json to stdout instead of the table"),
 ) -> None:
     """Analytical vs neural controllers over neuron counts on the same goals (Fig. 4A-C)."""
@@ -81,7 +83,7 @@ def sweep(
             stderr.print(f"{'skipped (done)' if skipped else 'finished'} {key}")
 
         try:
-            summary = run_sweep(rm, plan, out, NeuralOptions(neuron=neuron, decode=decode), on_run=on_run)
+            summary = run_sweep(rm, plan, out, NeuralOptions(neuron=neuron, decode=decode, filter_tau=filter_tau, dt=dt), on_run=on_run)
         except ValueError as exc:
             raise UserError(str(exc)) from None
     figs = sweep_figures(summary, out)
