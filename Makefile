@@ -1,11 +1,12 @@
 # Quick start:  make run   (set up, then run the reaching experiment on defaults)
 #               make test  (set up, then run the test suite)
+#               make bench (speed vs Nengo and Brian2, closed loop, build, many robots; out/bench)
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test setup clean video-deps
+.PHONY: run test setup clean bench video-deps
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,6 +21,10 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	bash benchmarks/brian2_venv.sh
+	$(BIN)/spikeosc bench --out out/bench
 
 clean:
 	rm -rf $(VENV) out

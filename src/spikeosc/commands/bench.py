@@ -239,7 +239,7 @@ def _neurobot_compiled(neuron, cache, log):
     return c, wall
 
 
-def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False):
+def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parallel=False):
     from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
     from spikeosc.runtime import NeuralController
     from spikeosc.sim.fastloop import FastLoop
@@ -250,7 +250,7 @@ def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False):
     target = lambda t: x0 + (goal - x0) * np.minimum(t, 0.5)[:, None] / 0.5  # noqa: E731
     ctrl = AnalyticalController(robot) if analytical else NeuralController(
         compiled, batch=B, dt=neuron_dt, seed=0)
-    fl = FastLoop(Plant(robot, batch=B), ctrl, TaskPD(Gains()))
+    fl = FastLoop(Plant(robot, batch=B), ctrl, TaskPD(Gains()), parallel=parallel)
     fl.run(target, 0.02, np.zeros(robot.n))  # compile
     walls = []
     for _ in range(R):
@@ -296,10 +296,17 @@ def bench_loop(quick, log, cache):
                 row["rss_mb_per_robot"] = max(_rss_mb() - rss0, 0.0) / B
             rows.append(row)
             log(f"  loop {neuron} dt={dt*1e3:g} ms B={B}: {r['us_per_robot_step']:.1f} us/robot-step")
+        # both cores: threads over robots
+        r = _loop_case(robot, comp[neuron], dt, 100, 0.2 if quick else 0.5, R, parallel=True)
+        rows.append({"loop": "fastloop, 2 threads", "controller": f"neural {neuron}",
+                     "dt_ms": dt * 1e3, **r})
+        log(f"  loop {neuron} dt={dt*1e3:g} ms B=100 threaded: {r['robot_real_time_factor']:.0f} robots x RT")
     for row in rows:
         if "us_per_robot_step" in row:
             # robots one core keeps in real time, and two if the second core were free
             row["B_real_time_1core"] = 1e3 / row["us_per_robot_step"]
+            if "threads" in row["loop"]:
+                row["B_real_time_1core"] = None  # us_per_robot_step is wall over 2 threads
     return {"rows": rows, "load_avg": os.getloadavg(), "repeats": R}
 
 
@@ -393,7 +400,7 @@ def _tables(res) -> list[Table]:
             t.add_row(r["loop"], r["controller"], f"{r.get('dt_ms', ''):}" if "dt_ms" in r else "",
                       str(r.get("B", 1)), f"{r['us_per_robot_step']:.1f}" if "us_per_robot_step" in r else "",
                       f"{r['real_time_factor']:.0f}", f"{r.get('robot_real_time_factor', r['real_time_factor']):.0f}",
-                      f"{r['B_real_time_1core']:.0f}" if "B_real_time_1core" in r else "",
+                      f"{r['B_real_time_1core']:.0f}" if r.get("B_real_time_1core") else "",
                       f"{r['rss_mb_per_robot']:.2f}" if "rss_mb_per_robot" in r else "")
         ts.append(t)
     if "build" in res:
