@@ -100,9 +100,11 @@ def make_reach_trajectory(robot: RobotModel, cfg: ReachConfig, rng: np.random.Ge
             continue
         x_goal = robot.fk(q)
         qs, ok = q_prev, True
+        # A start pose outside the box (e.g. a robustness test) may leave it on the first path.
+        lim = np.maximum(path_lim, np.abs(q_prev)) if not goals else path_lim
         for s in np.linspace(0.0, 1.0, 21)[1:]:
             qs = ik(robot, x_prev + s * (x_goal - x_prev), qs)
-            if np.any(np.abs(qs) > path_lim):
+            if np.any(np.abs(qs) > lim):
                 ok = False
                 break
         if not ok:
