@@ -1,0 +1,79 @@
+"""`spikeosc reproduce`: every result of the paper, ours beside it, as DIR/index.html + DIR/report.json."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from spikeosc.cli import UserError, app
+from spikeosc.commands.common import stderr
+
+
+class RichProgress:
+    """Two bars on stderr: the stages, and the steps of the current one."""
+
+    def __init__(self, prog: Progress):
+        self.prog = prog
+        self.stages = prog.add_task("stages", total=1)
+        self.steps = prog.add_task("", total=1, visible=False)
+
+    def stage(self, index: int, total: int, name: str) -> None:
+        self.prog.update(self.stages, completed=index, total=total,
+                         description=f"stage {min(index + 1, total)}/{total}: {name}")
+        self.prog.update(self.steps, visible=False, completed=0)
+
+    def step(self, label: str, done: int, total: int) -> None:
+        self.prog.update(self.steps, description=f"  {label}", completed=done, total=max(total, 1), visible=True)
+
+    def log(self, text: str) -> None:
+        self.prog.console.print(text, highlight=False)
+
+
+@app.command()
+def reproduce(
+    out: Path = typer.Option(Path("out/report"), help="directory for index.html, report.json and every figure"),
+    quick: bool = typer.Option(False, "--quick", help="fewer seeds and reaches, a short drawing, the quick "
+                                                      "benchmark (a few minutes instead of about half an hour)"),
+    render_only: bool = typer.Option(False, "--render-only", help="only re-render DIR/index.html from DIR/report.json"),
+) -> None:
+    """Reproduce the paper: Table I, Fig. 3, Fig. 4A-C, Fig. 1B, drawing, speed; one HTML page."""
+    from spikeosc.experiments.io import OutputError, ensure_writable_dir
+    from spikeosc.experiments.report import ReportError, ReproduceConfig, load_report
+    from spikeosc.experiments.report_html import write_html
+
+    if render_only:
+        try:
+            load_report(out)
+            path = write_html(out)
+        except ReportError as exc:
+            raise UserError(str(exc)) from None
+        stderr.print(f"wrote {path}")
+        return
+    try:
+        out = ensure_writable_dir(out)
+    except OutputError as exc:
+        raise UserError(str(exc)) from None
+    from spikeosc.experiments.report import reproduce as run
+
+    cfg = ReproduceConfig.quick() if quick else ReproduceConfig.full()
+    argv = "spikeosc reproduce" + (" --quick" if quick else "") + f" --out {shlex.quote(str(out))}"
+    t0 = time.perf_counter()
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=stderr, transient=True, disable=not stderr.is_terminal) as prog:
+        p = RichProgress(prog)
+        if not stderr.is_terminal:  # no live bars in a log file: the stage lines still show progress
+            p.log = lambda text: print(text, file=sys.stderr, flush=True)  # type: ignore[method-assign]
+        try:
+            report = run(out, cfg, p, argv=argv)
+        except ReportError as exc:
+            raise UserError(str(exc)) from None
+    failed = [k for k, s in report["sections"].items() if s.get("status") != "ok"]
+    stderr.print(f"wrote {out / 'index.html'} and {out / 'report.json'} in {time.perf_counter() - t0:.0f} s"
+                 + (f"; missing: {', '.join(failed)} (see the page)" if failed else ""))
+    if any(report["sections"][k].get("status") == "failed" for k in failed):
+        raise typer.Exit(1)
