@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "spikeosc.commands.build",
     "spikeosc.commands.export",
     "spikeosc.commands.bench",
+    "spikeosc.commands.reproduce",
 )
 
 
