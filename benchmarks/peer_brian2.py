@@ -68,6 +68,8 @@ def main():
     if mode == "cpp_standalone":
         d = tempfile.mkdtemp(prefix="b2sa_")
         b2.set_device("cpp_standalone", directory=d, build_on_run=False)
+        # Brian2 compiles with an unbounded make -j; two jobs keep the shared machine usable
+        b2.prefs.devices.cpp_standalone.extra_make_args_unix = ["-j2"]
         net = network(b2, rng)
         net.run(sim_s * b2.second)
         t0 = time.perf_counter()

@@ -125,6 +125,32 @@ def _ours_network(compiled, dt, decode, B=1):
     return run, ctrl
 
 
+def _ours_in_numba(compiled, dt, decode):
+    """Control periods looped inside Numba: no Python call per step, as Brian2's standalone
+    main loop and the compiled closed loop run (the per-call cost is the difference)."""
+    import numba
+
+    from spikeosc.runtime import kernels
+
+    _, ctrl = _ours_network(compiled, dt, decode)
+    q, f = np.full((1, 3), 0.1), np.full((1, 3), 1.0)
+
+    @numba.njit
+    def periods(net, q, f, n):
+        for _ in range(n):
+            kernels.run_period(net, q, f)
+
+    periods(ctrl._net, q, f, 10)
+
+    def run(sim_s):
+        n = int(round(sim_s / 1e-3))
+        t0 = time.perf_counter()
+        periods(ctrl._net, q, f, n)
+        return (time.perf_counter() - t0) / n * 1e6
+
+    return run
+
+
 def _nengo_network(n=256, pools=5):
     """nengo.Simulator on the equivalent LIF network: 3-D node input, 2 decoded outputs per
     ensemble through 10 ms synapses, dt = 1 ms, no probes (probing is not part of our runs)."""
@@ -183,22 +209,27 @@ def bench_network(quick, log, brian2_modes):
     lif = synthetic(LIF())
     rows, peers = [], {}
     ours_lif, _ = _ours_network(lif, 1e-3, "exact")
-    ours_lif_p, _ = _ours_network(lif, 1e-3, "probabilistic")
+    ours_lif_p, ctrl_p = _ours_network(lif, 1e-3, "probabilistic")
+    ours_nb = _ours_in_numba(lif, 1e-3, "exact")
     nengo_run, _, nengo_build = _nengo_network()
-    a, ap, b = [], [], []
+    a, ap, an, b = [], [], [], []
     for _ in range(R):  # interleaved: each repeat of ours sits next to one of Nengo's
         a.append(ours_lif(sim))
         ap.append(ours_lif_p(sim))
+        an.append(ours_nb(sim))
         b.append(nengo_run(sim))
     b2 = _brian2(brian2_modes, sim, R, log) if brian2_modes else {}
     for _ in range(R):
         a.append(ours_lif(sim))
         ap.append(ours_lif_p(sim))
+        an.append(ours_nb(sim))
     ours_ex, ours_pr, nen = _med(a), _med(ap), _med(b)
     load = os.getloadavg()
     rows.append(dict(engine="spikeosc", model="lif", dt_ms=1.0, decode="exact", us_per_sim_ms=ours_ex))
     rows.append(dict(engine="spikeosc", model="lif", dt_ms=1.0, decode="probabilistic",
                      us_per_sim_ms=ours_pr))
+    rows.append(dict(engine="spikeosc, loop in Numba", model="lif", dt_ms=1.0, decode="exact",
+                     us_per_sim_ms=_med(an)))
     rows.append(dict(engine="nengo.Simulator", model="lif", dt_ms=1.0, decode="float",
                      us_per_sim_ms=nen, build_s=nengo_build))
     for m, r in b2.items():
@@ -219,7 +250,8 @@ def bench_network(quick, log, brian2_modes):
             us = _med([run(sim) for _ in range(R)])
             rows.append(dict(engine="spikeosc", model="qif", dt_ms=dt * 1e3, decode=dec,
                              us_per_sim_ms=us, real_time_factor=1e3 / us))
-    return {"rows": rows, "load_avg": load, "repeats": R, "sim_s": sim, "brian2_raw": b2}
+    return {"rows": rows, "load_avg": load, "repeats": R, "sim_s": sim, "brian2_raw": b2,
+            "ours_mean_rate_hz": float(ctrl_p.mean_rate().mean())}
 
 
 # ------------------------------------------------------------------ 2 + 4. closed loop, B robots
@@ -334,19 +366,23 @@ def bench_build(quick, log):
 def bench_scaling(quick, log, out):
     from spikeosc.nef.neurons import LIF
 
-    R = 3
+    R = 3 if quick else 5
     rows = []
     sizes = (64, 256, 1024, 4096) if quick else (64, 128, 256, 512, 1024, 2048, 4096)
     for n in sizes:
         run, ctrl = _ours_network(synthetic(LIF(), n), 1e-3, "probabilistic")
-        us = _med([run(0.1) for _ in range(R)])
+        walls = [run(0.2) for _ in range(R)]
+        us = _med(walls)
         rows.append({"axis": "neurons_per_pool", "n": n, "B": 1, "us_per_step": us,
+                     "us_per_step_min": min(walls),
                      "ns_per_neuron_step": us * 1e3 / (5 * n)})
     lif = synthetic(LIF())
     for B in ((1, 10, 100) if quick else (1, 4, 16, 64, 256)):
         run, ctrl = _ours_network(lif, 1e-3, "probabilistic", B=B)
-        us = _med([run(0.05) for _ in range(R)])
-        rows.append({"axis": "B", "n": 256, "B": B, "us_per_step": us, "us_per_robot_step": us / B})
+        walls = [run(0.05) for _ in range(R)]
+        us = _med(walls)
+        rows.append({"axis": "B", "n": 256, "B": B, "us_per_step": us, "us_per_step_min": min(walls),
+                     "us_per_robot_step": us / B})
     try:
         import matplotlib
 
@@ -355,12 +391,15 @@ def bench_scaling(quick, log, out):
 
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
         rn = [r for r in rows if r["axis"] == "neurons_per_pool"]
-        a1.loglog([r["n"] for r in rn], [r["us_per_step"] for r in rn], "o-")
+        a1.loglog([r["n"] for r in rn], [r["us_per_step"] for r in rn], "o-", label="median")
+        a1.loglog([r["n"] for r in rn], [r["us_per_step_min"] for r in rn], "s--", label="min")
+        a1.legend()
         a1.set_xlabel("neurons per pool (5 pools)")
         a1.set_ylabel("us per 1 ms step (LIF, B = 1)")
         a1.axhline(1000, color="k", ls=":", lw=0.8)
         rb = [r for r in rows if r["axis"] == "B"]
-        a2.loglog([r["B"] for r in rb], [r["us_per_step"] for r in rb], "o-")
+        a2.loglog([r["B"] for r in rb], [r["us_per_step"] for r in rb], "o-", label="median")
+        a2.loglog([r["B"] for r in rb], [r["us_per_step_min"] for r in rb], "s--", label="min")
         a2.set_xlabel("robots B (5 x 256 LIF each)")
         a2.set_ylabel("us per 1 ms step, all robots")
         a2.axhline(1000, color="k", ls=":", lw=0.8, label="real time, one core")
@@ -413,11 +452,12 @@ def _tables(res) -> list[Table]:
         ts.append(t)
     if "scaling" in res:
         t = Table(title=f"5. scaling, LIF dt 1 ms, probabilistic decode (load {res['scaling']['load_avg'][0]:.1f})")
-        for c in ("axis", "neurons/pool", "B", "us / step", "ns / neuron-step"):
+        for c in ("axis", "neurons/pool", "B", "us / step", "min us / step", "ns / neuron-step (min)"):
             t.add_column(c, justify="right")
         for r in res["scaling"]["rows"]:
             t.add_row(r["axis"], str(r["n"]), str(r["B"]), f"{r['us_per_step']:.1f}",
-                      f"{r['us_per_step'] * 1e3 / (5 * r['n'] * r['B']):.2f}")
+                      f"{r['us_per_step_min']:.1f}",
+                      f"{r['us_per_step_min'] * 1e3 / (5 * r['n'] * r['B']):.2f}")
         ts.append(t)
     return ts
 
