@@ -1,4 +1,4 @@
-# Quick start:  make run   (set up, then run the reaching experiment on defaults)
+# Quick start:  make run   (set up, then reproduce the paper in a few minutes: out/report/index.html)
 #               make test  (set up, then run the test suite)
 #               make bench (speed vs Nengo and Brian2, closed loop, build, many robots; out/bench)
 PYTHON ?= python3
@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/spikeosc reach --controller analytical --reaches 10 --seed 0 --out out/reach
+	$(BIN)/spikeosc reproduce --quick --out out/report
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -167,4 +167,14 @@ def test_page_renders_in_headless_chromium(report_dir, tmp_path):
     shot = artifacts / "report_screenshot.png"
     r = _chromium([f"--screenshot={shot}", "--window-size=1280,20000", url], tmp_path / "profile-shot")
     assert r.returncode == 0 and shot.is_file() and shot.stat().st_size > 10_000, r.stderr[-2000:]
+    try:  # the window is taller than the page: crop the blank bottom (Pillow comes with matplotlib)
+        from PIL import Image, ImageChops
+
+        with Image.open(shot) as im:
+            rgb = im.convert("RGB")
+        box = ImageChops.difference(rgb, Image.new("RGB", rgb.size, (255, 255, 255))).getbbox()
+        if box:
+            rgb.crop((0, 0, rgb.size[0], min(rgb.size[1], box[3] + 20))).save(shot)
+    except ImportError:
+        pass
     print(f"screenshot of the report page: {shot}")

@@ -21,14 +21,19 @@ class RichProgress:
         self.prog = prog
         self.stages = prog.add_task("stages", total=1)
         self.steps = prog.add_task("", total=1, visible=False)
+        self._label = ""
 
     def stage(self, index: int, total: int, name: str) -> None:
         self.prog.update(self.stages, completed=index, total=total,
                          description=f"stage {min(index + 1, total)}/{total}: {name}")
         self.prog.update(self.steps, visible=False, completed=0)
+        self._label = ""
 
     def step(self, label: str, done: int, total: int) -> None:
-        self.prog.update(self.steps, description=f"  {label}", completed=done, total=max(total, 1), visible=True)
+        if label != self._label:  # a new piece of work: restart the bar's clock
+            self._label = label
+            self.prog.reset(self.steps, total=max(total, 1), description=f"  {label}", visible=True)
+        self.prog.update(self.steps, completed=done, total=max(total, 1), visible=True)
 
     def log(self, text: str) -> None:
         self.prog.console.print(text, highlight=False)

@@ -352,9 +352,9 @@ class _Run:
         q_half = math.degrees(max(v[1] for k, v in r0.items() if k.startswith("q")))
         f_half = max(v[1] for k, v in r0.items() if k.startswith("f"))
         comparisons = [
-            _cmp("pools, inputs per pool", "pools", [len(doc["pools"]), dims[-1]], "pools, inputs per pool"),
-            _cmp("joint and force half ranges of the domain", "ranges", [q_half, f_half], "deg, N"),
-            _cmp("mesh points per input", "mesh", [10] * dims[-1], "mesh points per input",
+            _cmp("pools, inputs per pool", "pools", f"{len(doc['pools'])} pools × {dims[-1]} inputs", ""),
+            _cmp("joint and force ranges of the domain", "ranges", f"±{q_half:g}°, ±{f_half:g} N", ""),
+            _cmp("mesh points", "mesh", " × ".join(["10"] * dims[-1]) + " mesh", "",
                  note=f"{doc['mesh_samples']} samples for all pools, vs {doc['unfactored_mesh_samples']} "
                       f"for one pool over all {len(doc['inputs'])} inputs"),
             _cmp("Table I, pool 4, Gamma_2", "table1_misprint",
@@ -434,7 +434,7 @@ class _Run:
         comparisons = [
             _cmp("total neurons", "total_neurons", int(compiled.n_neurons), "neurons",
                  note=f"{len(compiled.pools)} pools x {compiled.pools[0].n_neurons}"),
-            _cmp("mesh points per input", "mesh", [int(s.get("n_mesh", 10))] * pool.dim, "mesh points per input"),
+            _cmp("mesh points", "mesh", " × ".join([str(int(s.get("n_mesh", 10)))] * pool.dim) + " mesh", ""),
             _cmp("spiking-response sampling time", "sampling_time",
                  [sampling_pool_s / 60.0, len(compiled.pools) * sampling_pool_s / 60.0], "min of neuron time",
                  note=(f"{mesh_points} mesh points x ({s.get('t_settle', 0)} s settle + {s.get('t_window', 0)} s "
@@ -457,7 +457,7 @@ class _Run:
                               note="decode error: held-out static RMSE at random points of the domain, "
                                    "% of the sub-function's range")],
             "figures": [_fig(fig_path, self.out,
-                             f"Fig. 3 for pool {k} {{{', '.join(pool.domain)}}}, output {pool.outputs[0]} = "
+                             f"Fig. 3 for our pool {k} {{{', '.join(pool.domain)}}} (the paper's pool 0), output {pool.outputs[0]} = "
                              f"{pool.functions[0]}: target (row 1) and decoded (row 2) sub-function over "
                              f"{pool.domain[0]} and {pool.domain[2]} with {held}; below, the measured tuning of "
                              f"the nine neurons with the largest decoders on the same slices.")],
@@ -483,6 +483,7 @@ class _Run:
                                   f"needs {plan.reaches}; use another --out or remove {self.sweep_dir}")
 
     def sweep(self) -> dict:
+        from spikeosc.control.trajectory import ReachConfig
         from spikeosc.experiments.sweep import SweepPlan, run_sweep, sweep_figures
 
         cfg = self.cfg
@@ -540,8 +541,10 @@ class _Run:
                                     f"{trend}: " + ", ".join(f"{r['neurons_per_pool']}: {v:.3f}"
                                                              for r, v in zip(neural, te)), ""))
         comparisons.append(_cmp("neurons per pool swept", "neuron_counts", list(cfg.neurons), "neurons per pool"))
-        comparisons.append(_cmp("reach / hold durations", "reach_task", [3.0, 3.0], "s reach, s hold",
-                                note="spikeosc.control.trajectory.ReachConfig defaults"))
+        rc = ReachConfig()
+        comparisons.append(_cmp("reach / hold durations", "reach_task",
+                                f"{rc.reach_time:g} s reach, {rc.hold_time:g} s hold", "",
+                                note="spikeosc.control.trajectory.ReachConfig"))
         flags = _opts_flags(self.opts(), ("neuron", "decode"))
         seeds = ",".join(str(s) for s in cfg.seeds)
         captions = {
@@ -742,8 +745,8 @@ class _Run:
         dm = self.sections.get("draw", {}).get("results", {}).get("metrics")
         if dm:
             rtf_rows.append(["drawing run (neural, with scene logging)", dm["real_time_factor"]])
-        tables = [_table("Closed loop real-time factors measured by the runs above (robot time / wall time, one "
-                         "robot, Python loop)", ["run", "x real time"], rtf_rows, ["", ".2f"],
+        tables = [_table("Closed-loop real-time factors measured by the runs above (robot time / wall time, one "
+                         "robot)", ["run", "x real time"], rtf_rows, ["", ".2f"],
                          note="the machine was shared; load average at the start of this stage: "
                               + (", ".join(f"{v:.1f}" for v in (_load_avg() or []))))]
         results: dict = {"control_rate_hz": pcfg_rate, "run_real_time_factors": rtf_rows}
@@ -834,7 +837,7 @@ class _Run:
                     rows.append([r["engine"], r["model"], "-", "-", "-", "-", str(r.get("error", ""))[:60]])
             ts.append(_table("Benchmark 1: the network alone, 5 pools x 256 neurons, 3-D input, 2 decoded outputs "
                              "per pool", ["engine", "neuron", "dt (ms)", "decode", "us per simulated ms",
-                                          "x real time", "slower than ours (exact) by"], rows,
+                                          "x real time", "time / spikeosc lif exact"], rows,
                              ["", "", "g", "", ".1f", ".1f", ".2f"],
                              note=f"medians of {res['network'].get('repeats')} repeats; load average "
                                   f"{res['network']['load_avg'][0]:.1f}"))
