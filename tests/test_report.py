@@ -107,6 +107,56 @@ def test_page_numbers_trace_to_the_json(report_dir):
     assert fmt(rep["sections"]["draw"]["results"]["metrics"]["surface_peak_displacement_m"] * 100) in text
 
 
+class _Text(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.chunks: list[str] = []
+        self._skip = 0
+
+    def handle_starttag(self, tag, attrs):
+        self._skip += tag in ("style", "script")
+
+    def handle_endtag(self, tag):
+        self._skip -= tag in ("style", "script")
+
+    def handle_data(self, data):
+        if not self._skip:
+            self.chunks.append(data)
+
+
+NUMBER = re.compile(r"\d+(?:[.,]\d+)*(?:e[+-]?\d+)?")
+
+
+def _leaves(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _leaves(v)
+    elif isinstance(obj, list):
+        yield obj
+        for v in obj:
+            yield from _leaves(v)
+    else:
+        yield obj
+
+
+def test_every_number_on_the_page_is_in_the_json(report_dir):
+    """Each number in the page's text is a number of report.json as the page formats it, or a
+    number inside one of its strings."""
+    rep = json.loads((report_dir / "index.html").with_name("report.json").read_text())
+    specs = {""} | {f for sec in rep["sections"].values() for t in sec.get("tables", []) for f in t["formats"]}
+    specs |= {".0f", ".1f", ".2f"}
+    known = set()
+    for v in _leaves(rep):
+        texts = [v] if isinstance(v, str) else [fmt(v, s) for s in specs] if v is None or isinstance(
+            v, (int, float, list)) else []
+        for t in texts:
+            known.update(NUMBER.findall(str(t)))
+    p = _Text()
+    p.feed((report_dir / "index.html").read_text())
+    unknown = sorted(set(NUMBER.findall(" ".join(p.chunks))) - known)
+    assert not unknown, f"numbers on the page that are not in report.json: {unknown[:20]}"
+
+
 def test_paper_quotes_are_the_papers():
     if not PAPER.is_file():
         pytest.skip(f"the reference paper's text is not at {PAPER}")
