@@ -27,6 +27,22 @@ DEFAULT_CONTROL_PERIOD = 1e-3
 DEFAULT_FILTER_TAU = 0.01
 
 
+def _staggered(arr: np.ndarray, k: int) -> np.ndarray:
+    """A copy of arr whose data starts at k * 448 bytes past a 4 KiB boundary.
+
+    The neuron step streams ~8 per-neuron arrays, loading some and storing others. When a load
+    address sits a few hundred bytes above an in-flight store's address modulo 4 KiB, the CPU
+    assumes a dependency (4K aliasing) and the loop ran 2x slower (18 vs 38 us for 5 x 256 LIF),
+    depending only on where malloc happened to put the arrays. Fixed offsets 448 bytes apart
+    (56 elements, more iterations than the store buffer holds) rule that out.
+    """
+    raw = np.empty(arr.nbytes + 8192, dtype=np.uint8)
+    start = (-raw.ctypes.data) % 4096 + (k * 448) % 4096
+    out = raw[start:start + arr.nbytes].view(arr.dtype).reshape(arr.shape)
+    out[...] = arr
+    return out
+
+
 class ControllerConfigError(ValueError):
     """A NeuralController parameter that cannot be used."""
 
@@ -231,10 +247,13 @@ class NeuralController:
         """Back to the initial state of this seed: same seed, same spikes after reset."""
         B, N, M = self.batch, self.n_neurons, self.table.n_streams
         P, dmax = self._in_idx.shape
-        self._S, self._enc_rng = self._initial_states()
-        self._D = np.zeros((kernels.N_DRIVE[self.model_name], B, N))
+        S, self._enc_rng = self._initial_states()
+        self._S = _staggered(S, 0)
+        self._D = _staggered(np.zeros((kernels.N_DRIVE[self.model_name], B, N)), 2)
         self._s = np.zeros((B, P, dmax))
-        self._spiked = np.zeros((B, N))
+        self._spiked = _staggered(np.zeros((B, N)), 4)
+        self._idx = _staggered(np.zeros((B, N), dtype=np.int64), 5)
+        self._P = _staggered(self._P, 6)
         self._rng = decoding.seed_streams(self.seed, B)
         self._ring = np.zeros((B, self.transport.ring_length, M))
         self._play = np.zeros((B, M))
@@ -256,7 +275,7 @@ class NeuralController:
             bad_steps=self.bad_input_steps, enc=self._enc, neuron_pool=t.neuron_pool,
             pool_start=np.array(self.pool_offsets, dtype=np.int64), g=self._g,
             c=self._c, S=self._S, D=self._D, P=self._P, enc_rng=self._enc_rng, dt=self.dt,
-            n_sub=self.n_sub, spiked=self._spiked, dec_mode=t.mode, stream_start=t.stream_start,
+            n_sub=self.n_sub, spiked=self._spiked, idx=self._idx, dec_mode=t.mode, stream_start=t.stream_start,
             n_out=t.n_out, weight=t.weight, mag=t.mag, rng=self._rng, ring=self._ring,
             delays=self._delays, k=0, play=self._play, a_filt=self._a_filt, xf=self._xf,
             scale=t.scale, stream_torque=self._stream_torque, torque=self._torque,

@@ -93,7 +93,7 @@ def _drive(sb, in_dim, encT, pool_start, g, c, drv):
 
 @numba.njit(cache=True, nogil=True)
 def robot_period(b, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, sat, nan,
-                 bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked,
+                 bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked, idx_all,
                  dec_mode, stream_start, n_out, weight, mag, rng,
                  ring, delays, k0, play, a_filt, xf, scale, stream_torque, torque,
                  record, raster, spike_count):
@@ -105,7 +105,7 @@ def robot_period(b, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, 
         split_drive(drv, D[1, b], D[2, b])
     inv_dt = 1.0 / dt
     row = spiked[b]
-    idx = np.empty(row.shape[0], dtype=np.int64)  # who spiked this step, for the decoder
+    idx = idx_all[b]  # who spiked this step, for the decoder (kept, so its address is fixed)
     pb = play[b]
     for m in range(n_sub):
         k = k0 + m
@@ -143,13 +143,13 @@ def robot_period(b, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, 
 
 @numba.njit(cache=True, nogil=True)
 def control_period_serial(model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, sat, nan,
-                          bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked,
+                          bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked, idx_all,
                           dec_mode, stream_start, n_out, weight, mag, rng,
                           ring, delays, k0, play, a_filt, xf, scale, stream_torque, torque,
                           record, raster, spike_count):
     for b in range(u.shape[0]):
         robot_period(b, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, sat, nan,
-                     bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked,
+                     bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked, idx_all,
                      dec_mode, stream_start, n_out, weight, mag, rng,
                      ring, delays, k0, play, a_filt, xf, scale, stream_torque, torque,
                      record, raster, spike_count)
@@ -157,13 +157,13 @@ def control_period_serial(model, input_mode, u, in_idx, in_dim, lo, inv_half_spa
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def control_period_parallel(model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, sat, nan,
-                            bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked,
+                            bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked, idx_all,
                             dec_mode, stream_start, n_out, weight, mag, rng,
                             ring, delays, k0, play, a_filt, xf, scale, stream_torque, torque,
                             record, raster, spike_count):
     for b in numba.prange(u.shape[0]):
         robot_period(b, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, sat, nan,
-                     bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked,
+                     bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked, idx_all,
                      dec_mode, stream_start, n_out, weight, mag, rng,
                      ring, delays, k0, play, a_filt, xf, scale, stream_torque, torque,
                      record, raster, spike_count)
@@ -180,7 +180,7 @@ NET_FIELDS = [
     ("in_dim", _i1), ("lo", _f2), ("inv_half_span", _f2), ("s", _f3), ("sat", _i3), ("nan", _i3),
     ("bad_steps", _i1), ("enc", _f2), ("neuron_pool", _i1), ("pool_start", _i1), ("g", _f1), ("c", _f1), ("S", _f3),
     ("D", _f3), ("P", _f2), ("enc_rng", numba.uint64[:, ::1]), ("dt", numba.float64),
-    ("n_sub", numba.int64), ("spiked", _f2), ("dec_mode", numba.int64), ("stream_start", _i1),
+    ("n_sub", numba.int64), ("spiked", _f2), ("idx", _i2), ("dec_mode", numba.int64), ("stream_start", _i1),
     ("n_out", _i1), ("weight", _f2), ("mag", _i2), ("rng", numba.uint64[::1]), ("ring", _f3),
     ("delays", _i1), ("k", numba.int64), ("play", _f2), ("a_filt", numba.float64), ("xf", _f2),
     ("scale", _f1), ("stream_torque", _i1), ("torque", _f2), ("record", numba.boolean),
@@ -194,7 +194,7 @@ class Net:
     """Every array of B robots' networks; fields are `NET_NAMES`, set from a dict by `make_net`."""
 
     def __init__(self, model, input_mode, u, in_idx, in_dim, lo, inv_half_span, s, sat, nan,
-                 bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked,
+                 bad_steps, enc, neuron_pool, pool_start, g, c, S, D, P, enc_rng, dt, n_sub, spiked, idx,
                  dec_mode, stream_start, n_out, weight, mag, rng, ring, delays, k, play, a_filt,
                  xf, scale, stream_torque, torque, record, raster, spike_count, parallel):
         self.model = model
@@ -220,6 +220,7 @@ class Net:
         self.dt = dt
         self.n_sub = n_sub
         self.spiked = spiked
+        self.idx = idx
         self.dec_mode = dec_mode
         self.stream_start = stream_start
         self.n_out = n_out
@@ -258,14 +259,14 @@ def run_period(n, q, f):
         control_period_parallel(
             n.model, n.input_mode, n.u, n.in_idx, n.in_dim, n.lo, n.inv_half_span, n.s, n.sat,
             n.nan, n.bad_steps, n.enc, n.neuron_pool, n.pool_start, n.g, n.c, n.S, n.D, n.P, n.enc_rng, n.dt,
-            n.n_sub, n.spiked, n.dec_mode, n.stream_start, n.n_out, n.weight, n.mag, n.rng,
+            n.n_sub, n.spiked, n.idx, n.dec_mode, n.stream_start, n.n_out, n.weight, n.mag, n.rng,
             n.ring, n.delays, n.k, n.play, n.a_filt, n.xf, n.scale, n.stream_torque, n.torque,
             n.record, n.raster, n.spike_count)
     else:
         control_period_serial(
             n.model, n.input_mode, n.u, n.in_idx, n.in_dim, n.lo, n.inv_half_span, n.s, n.sat,
             n.nan, n.bad_steps, n.enc, n.neuron_pool, n.pool_start, n.g, n.c, n.S, n.D, n.P, n.enc_rng, n.dt,
-            n.n_sub, n.spiked, n.dec_mode, n.stream_start, n.n_out, n.weight, n.mag, n.rng,
+            n.n_sub, n.spiked, n.idx, n.dec_mode, n.stream_start, n.n_out, n.weight, n.mag, n.rng,
             n.ring, n.delays, n.k, n.play, n.a_filt, n.xf, n.scale, n.stream_torque, n.torque,
             n.record, n.raster, n.spike_count)
     n.k += n.n_sub

@@ -211,7 +211,7 @@ def _robot_step(k, b, tid, fn, ctrl_kind, net, k_net, mp, mh, pa, ha, x_des, qpo
             b, net.model, net.input_mode, net.u, net.in_idx, net.in_dim, net.lo,
             net.inv_half_span, net.s, net.sat, net.nan, net.bad_steps, net.enc,
             net.neuron_pool, net.pool_start, net.g, net.c, net.S, net.D, net.P, net.enc_rng,
-            net.dt, net.n_sub, net.spiked, net.dec_mode, net.stream_start, net.n_out,
+            net.dt, net.n_sub, net.spiked, net.idx, net.dec_mode, net.stream_start, net.n_out,
             net.weight, net.mag, net.rng, net.ring, net.delays, k_net, net.play, net.a_filt,
             net.xf, net.scale, net.stream_torque, net.torque, net.record, net.raster,
             net.spike_count)
