@@ -775,8 +775,12 @@ class _Run:
                                             "robot); right, vs robots B stepped at once (5 x 256 LIF each); the "
                                             "dotted line is real time on one core."))
                     comparisons += self._bench_comparisons(res)
+                    if res.get("errors"):
+                        bench_error = "benchmark sections that failed: " + "; ".join(
+                            f"{k}: {v}" for k, v in res["errors"].items())
                 except Exception as exc:  # the benchmark is someone else's moving target
-                    bench_error = f"the speed benchmark failed: {type(exc).__name__}: {exc}"
+                    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                    bench_error = f"the speed benchmark failed: {type(exc).__name__}: {first}"[:400]
         if bench_error:
             results["bench_error"] = bench_error
         comparisons.append(_cmp("power per robot", "robots_per_chip", None, "mW",
@@ -791,7 +795,8 @@ class _Run:
             "figures": figures,
             "comparisons": comparisons,
             "command": cmd,
-            "text": bench_error or ("" if cfg.bench_sections else
+            "warning": bench_error,
+            "text": ("" if cfg.bench_sections else
                                     "The speed benchmark is not part of this configuration; the real-time factors "
                                     "come from the runs above."),
         }
@@ -806,18 +811,26 @@ class _Run:
         res = {"machine": bench_mod.machine(), "load_avg_start": _load_avg(), "quick": self.cfg.bench_quick}
         t0 = time.perf_counter()
         secs = self.cfg.bench_sections
+        errors = {}
         for i, s in enumerate(secs):
             self.p.step(f"bench: {s}", i, len(secs))
-            if s == "network":
-                res[s] = bench_mod.bench_network(self.cfg.bench_quick, log,
-                                                 [m for m in self._brian2_arg().split(",") if m])
-            elif s == "loop":
-                res[s] = bench_mod.bench_loop(self.cfg.bench_quick, log, out)
-            elif s == "build":
-                res[s] = bench_mod.bench_build(self.cfg.bench_quick, log)
-            elif s == "scaling":
-                res[s] = bench_mod.bench_scaling(self.cfg.bench_quick, log, out)
+            try:  # one section's failure keeps the others' numbers
+                if s == "network":
+                    res[s] = bench_mod.bench_network(self.cfg.bench_quick, log,
+                                                     [m for m in self._brian2_arg().split(",") if m])
+                elif s == "loop":
+                    res[s] = bench_mod.bench_loop(self.cfg.bench_quick, log, out)
+                elif s == "build":
+                    res[s] = bench_mod.bench_build(self.cfg.bench_quick, log)
+                elif s == "scaling":
+                    res[s] = bench_mod.bench_scaling(self.cfg.bench_quick, log, out)
+            except Exception as exc:
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                errors[s] = f"{type(exc).__name__}: {first}"[:300]
+                log(f"  bench {s} failed: {errors[s]}")
             self.p.step(f"bench: {s}", i + 1, len(secs))
+        if errors:
+            res["errors"] = errors
         res["wall_s"] = time.perf_counter() - t0
         res["load_avg_end"] = _load_avg()
         write_json(out / "bench.json", res)

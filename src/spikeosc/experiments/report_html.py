@@ -118,6 +118,8 @@ def _section(name: str, s: dict, claims: dict) -> str:
         out.append(f'<p class="status-{_e(status)}"><b>This result is missing:</b> {_e(s.get("error", status))}</p>')
         if s.get("traceback"):
             out.append(f"<details><summary>traceback</summary><pre>{_e(s['traceback'])}</pre></details>")
+    if s.get("warning"):
+        out.append(f'<p class="status-failed"><b>Partly missing:</b> {_e(s["warning"])}</p>')
     if s.get("text"):
         out.append(f"<p>{_e(s['text'])}</p>")
     if s.get("comparisons"):
