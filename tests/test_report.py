@@ -185,10 +185,14 @@ def test_render_only_and_bad_dirs(report_dir, tmp_path, capsys):
 def test_a_sweep_of_another_plan_is_not_mixed_in(report_dir):
     from spikeosc.experiments.report import ReportError
 
-    with pytest.raises(ReportError, match="sweep runs of 1 reaches"):
-        from dataclasses import replace
+    from dataclasses import replace
 
+    with pytest.raises(ReportError, match="sweep runs of 1 reaches"):
         reproduce(report_dir, replace(ReproduceConfig.tiny(), reaches=2))
+    # nor a controller built with other neurons
+    lif = ReproduceConfig.tiny()
+    with pytest.raises(ReportError, match="was built with"):
+        reproduce(report_dir, replace(lif, neural=replace(lif.neural, neuron="qif")))
 
 
 def _chromium(args: list[str], profile: Path, timeout: float = 120) -> subprocess.CompletedProcess:

@@ -394,6 +394,11 @@ class _Run:
         reused = self.controller_path.exists()
         if reused:
             compiled = load_compiled(self.controller_path)
+            want = {"neuron": opts.neuron, "encoders": opts.encoders, "tuning": opts.tuning}
+            have = {k: compiled.settings.get(k) for k in want}
+            if have != want:
+                raise ReportError(f"{self.controller_path} was built with {have}, not {want}; use another --out "
+                                  f"or remove {self.sweep_dir}")
         else:
             # The same call as spikeosc.experiments.neural.compile_for (what the sweep would make),
             # with a progress callback; saved where the sweep looks for it.
@@ -908,6 +913,9 @@ def reproduce(out: str | os.PathLike, cfg: ReproduceConfig, progress: Progress |
     out = ensure_writable_dir(out)
     p = progress or Progress()
     run = _Run(out, cfg, p, argv)
+    from spikeosc.experiments.sweep import SweepPlan
+
+    run._check_sweep_dir(SweepPlan(tuple(cfg.neurons), cfg.reaches, tuple(cfg.seeds)))  # before any work
     started = datetime.now(timezone.utc)
     t0 = time.perf_counter()
     load0 = _load_avg()
