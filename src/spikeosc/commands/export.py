@@ -27,7 +27,7 @@ def export(
     file: Path = typer.Argument(..., help="compiled controller (.npz from `spikeosc build`)"),
     to: str = typer.Option("nengo", "--to", help=f"target simulator: {', '.join(TARGETS)}"),
     out: Path = typer.Option(Path("net.py"), "--out", help="net.py (self-contained script) or net.pkl (pickle)"),
-    filter_tau: float = typer.Option(0.01, "--filter-tau", help="output synapse Lowpass tau (s), the host filter"),
+    filter_tau: float = typer.Option(0.02, "--filter-tau", help="output synapse Lowpass tau (s), the host filter"),
     seed: int = typer.Option(None, help="nengo.Network seed (default: the controller's build seed)"),
     runtime_state_seed: int = typer.Option(
         None, "--runtime-state-seed",

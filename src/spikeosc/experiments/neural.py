@@ -68,12 +68,13 @@ def make_runtime(compiled, opts: NeuralOptions, seed: int, record: bool = False,
     """
     if opts.backend == "nengo":
         from spikeosc.interop.nengo import NengoController
+        from spikeosc.runtime.controller import DEFAULT_FILTER_TAU
 
         if batch != 1:
             raise ValueError("the nengo backend runs one robot per simulator (batch 1)")
         dt = opts.dt or (1e-3 if compiled.pools[0].neuron == "lif" else 2.5e-4)
         return NengoController(compiled, dt=dt, control_period=control_period,
-                               filter_tau=opts.filter_tau or 0.01, seed=seed, record=record)
+                               filter_tau=opts.filter_tau or DEFAULT_FILTER_TAU, seed=seed, record=record)
     if opts.backend != "spikeosc":
         raise ValueError(f"unknown backend {opts.backend!r}; expected one of {', '.join(BACKENDS)}")
     from spikeosc.runtime import NeuralController

@@ -28,7 +28,7 @@ import re
 import numpy as np
 
 NENGO_MISSING = "nengo is not installed; pip install spikeosc[nengo]"
-DEFAULT_FILTER_TAU = 0.01
+DEFAULT_FILTER_TAU = 0.02  # the runtime's host filter (spikeosc.runtime.controller)
 
 
 class NengoUnavailable(ImportError):

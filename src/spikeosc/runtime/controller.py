@@ -24,7 +24,7 @@ from spikeosc.signal import decoding, encoding, filters, transport
 # Defaults (seconds). See the NeuralController docstring for why.
 DEFAULT_DT = 5e-4
 DEFAULT_CONTROL_PERIOD = 1e-3
-DEFAULT_FILTER_TAU = 0.01
+DEFAULT_FILTER_TAU = 0.02
 
 
 def _staggered(arr: np.ndarray, k: int) -> np.ndarray:
@@ -102,14 +102,15 @@ class NeuralController:
         (`spikeosc.signal.transport`); 0 allowed.
     usb_period : float, default 1 ms
         USB bulk-transfer period; 0 means every step is delivered at once.
-    filter_tau : float, default 10 ms
-        host exponential filter per output stream. The paper does not give it; 10 ms is the
-        delay a PD loop with ~0.5-1 s closed-loop periods (kp = 60 N/m on 0.5-2.4 kg) barely
-        notices. Its cost is noise: on the compiled Neurobot (5 x 256, constant input) the
-        torque noise SD is ~0.1 N m per joint with exact decoding but ~0.7-1.2 N m (QIF) and
-        ~0.3 N m (LIF) with probabilistic decoding, as the Poisson estimate
-        scale^2 * sum_i a_i m_i/256 / (2 tau) predicts; SD goes as 1/sqrt(tau). The reaching
-        study should pick it.
+    filter_tau : float, default 20 ms
+        host exponential filter per output stream. The paper does not give it. Its cost is
+        noise: on the compiled Neurobot (5 x 256, constant input, 10 ms) the torque noise SD is
+        ~0.1 N m per joint with exact decoding but ~0.7-1.2 N m (QIF) and ~0.3 N m (LIF) with
+        probabilistic decoding, as shot noise predicts (`spikeosc.nef.solvers.spike_noise_var`);
+        SD goes as 1/sqrt(tau). The reaching sweep (3 seeds x 20 reaches, 256 QIF/pool) chose
+        20 ms: tracking RMSE 0.91/0.98/0.94 of the analytical controller's and torque error
+        1.22/1.10/0.34, against 1.01/0.86/0.91 and 1.42/1.37/0.40 at 10 ms; the ~20 ms of
+        filter delay is far inside the PD loop's 0.5-1 s closed-loop periods.
     input_mode : "deterministic" | "poisson", default "deterministic"
         encoder FPGA spike generation for QIF pools (LIF pools take their current directly).
     seed : int, default 0
