@@ -11,6 +11,8 @@ from spikeosc.cli import UserError, app
 from spikeosc.commands.common import progress_bar, stderr, stdout
 from spikeosc.experiments.io import OutputError, ensure_writable_dir, to_json
 
+DRAW_NOISE_T_AVG = 0.03
+
 CONTROLLERS = ("neural", "analytical")
 
 
@@ -89,7 +91,11 @@ def draw(
         from spikeosc.robots.model import RobotModel
 
         rm = RobotModel.builtin("neurobot")
-        opts = NeuralOptions(neurons=neurons, decode=decode)
+        # Pen contact responds to torque noise within tens of milliseconds, not over the
+        # ~0.3 s that reaching averages: decoders validated for 30 ms of spike noise (ridge
+        # 0.1 instead of 0.03 at 256/pool) kept the pen down 98.5-99.7 % of the time under
+        # random:0.05 (seeds 0, 1) against 86-87 % with the reaching build.
+        opts = NeuralOptions(neurons=neurons, decode=decode, noise_t_avg=DRAW_NOISE_T_AVG)
         try:
             if controller_file is not None:
                 compiled = load_compiled(controller_file)

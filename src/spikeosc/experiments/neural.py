@@ -26,6 +26,9 @@ class NeuralOptions:
     usb_period: float | None = None
     input_mode: str = "deterministic"
     backend: str = "spikeosc"  # or "nengo": the same compiled network stepped by nengo.Simulator
+    # Averaging time (s) of spike noise when the build validates the decoder ridge (None: the
+    # build's default, spikeosc.nef.compile.DEFAULT_NOISE_T_AVG). A contact task wants less.
+    noise_t_avg: float | None = None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -45,8 +48,10 @@ def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int):
     from spikeosc.nef import compile_controller
 
     fact = factor_robot(robot)
+    extra = {} if opts.noise_t_avg is None else {"noise_t_avg": opts.noise_t_avg}
     return compile_controller(
-        fact, neurons=opts.neurons, neuron=opts.neuron, encoders=opts.encoders, tuning=opts.tuning, seed=seed
+        fact, neurons=opts.neurons, neuron=opts.neuron, encoders=opts.encoders, tuning=opts.tuning, seed=seed,
+        **extra,
     )
 
 
