@@ -883,21 +883,26 @@ class _Run:
     @staticmethod
     def _bench_comparisons(res: dict) -> list[dict]:
         out = []
-        loop = [r for r in res.get("loop", {}).get("rows", []) if "B_real_time_1core" in r
-                and r.get("controller", "").startswith("neural") and r.get("B", 1) > 1]
-        if loop:
-            best = max(loop, key=lambda r: r["B_real_time_1core"])
-            out.append(_cmp("robots one CPU core keeps in real time (closed loop)", "robots_per_chip",
-                            best["B_real_time_1core"], "robots",
-                            note=f"{best['controller']}, dt {best.get('dt_ms')} ms, B = {best['B']}; Neurogrid "
-                                 "figure is robots per chip", paper=[800]))
-        sc = [r for r in res.get("scaling", {}).get("rows", []) if r["axis"] == "B" and r["B"] > 1]
+        loop = [r for r in res.get("loop", {}).get("rows", [])
+                if isinstance(r.get("B_real_time_1core"), (int, float)) and isinstance(r.get("B"), int)
+                and str(r.get("controller", "")).startswith("neural") and r["B"] > 1]
+        for model in ("qif", "lif"):  # qif: the paper's silicon neuron
+            rows = [r for r in loop if r["controller"].endswith(model)]
+            if not rows:
+                continue
+            best = max(rows, key=lambda r: r["B_real_time_1core"])
+            out.append(_cmp(f"robots one CPU core keeps in real time (closed loop, {model.upper()} neurons)",
+                            "robots_per_chip", best["B_real_time_1core"], "robots",
+                            note=f"5 x 256 {model.upper()}, dt {best.get('dt_ms')} ms, measured at B = {best['B']}; "
+                                 "the paper's figure is robots on one Neurogrid", paper=[800]))
+        sc = [r for r in res.get("scaling", {}).get("rows", []) if r.get("axis") == "B" and isinstance(r.get("B"), int)
+              and r["B"] > 1 and isinstance(r.get("us_per_step"), (int, float))]
         if sc:
             best = max(sc, key=lambda r: r["B"] * 1e3 / r["us_per_step"])
             out.append(_cmp("robots' networks one CPU core steps in real time (network only)", "robots_per_chip",
                             best["B"] * 1e3 / best["us_per_step"], "robots",
-                            note=f"5 x {best['n']} LIF each, measured at B = {best['B']}; Neurogrid figure is robots "
-                                 "per chip", paper=[800]))
+                            note=f"5 x {best['n']} LIF each, measured at B = {best['B']}; the paper's figure is robots "
+                                 "per Neurogrid board", paper=[800]))
         return out
 
 
