@@ -27,6 +27,7 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--neurons", type=int, default=256)
     ap.add_argument("--dt", type=float, default=None, help="base neural dt (default: the runtime's)")
+    ap.add_argument("--filter-tau", type=float, default=None, help="host filter (default: the runtime's)")
     args = ap.parse_args()
     robot = RobotModel.builtin()
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -38,7 +39,7 @@ def main() -> None:
     for dt in (base, base / 2):
         rows = []
         for s in seeds:
-            ctrl = make_runtime(compiled, NeuralOptions(neurons=args.neurons, dt=dt), seed=s)
+            ctrl = make_runtime(compiled, NeuralOptions(neurons=args.neurons, dt=dt, filter_tau=args.filter_tau), seed=s)
             res = run_reach(robot, ctrl, "neural", s, reach=ReachConfig(n_reaches=args.reaches),
                             reference=AnalyticalController(robot))
             rows.append(res.metrics["per_reach_rmse_m"])

@@ -11,7 +11,7 @@ from spikeosc.cli import main
 from spikeosc.control.drawing import DrawingError, make_shape, parse_perturbation
 from spikeosc.control.osc import AnalyticalController
 from spikeosc.experiments.draw import DrawConfig, run_draw, write_draw_outputs
-from spikeosc.robots.drawing_scene import SceneConfig, SceneIds, scene_robot, write_scene
+from spikeosc.robots.drawing_scene import SceneIds, scene_robot, write_scene
 from spikeosc.robots.model import RobotModel
 
 

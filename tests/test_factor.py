@@ -9,7 +9,7 @@ import pytest
 import sympy as sp
 
 from spikeosc.cli import main
-from spikeosc.factor import Factorization, FactorizationError, factor_robot, factorize, law_ranges
+from spikeosc.factor import Factorization, FactorizationError, factor_robot, factorize
 from spikeosc.factor.cover import minimum_cover
 from spikeosc.robots.model import RobotModel
 

@@ -207,7 +207,7 @@ def bench_network(quick, log, brian2_modes):
     R = 3 if quick else 7
     sim = 0.3 if quick else 1.0
     lif = synthetic(LIF())
-    rows, peers = [], {}
+    rows = []
     ours_lif, _ = _ours_network(lif, 1e-3, "exact")
     ours_lif_p, ctrl_p = _ours_network(lif, 1e-3, "probabilistic")
     ours_nb = _ours_in_numba(lif, 1e-3, "exact")

@@ -155,7 +155,6 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     import time
 
     from spikeosc.control.osc import AnalyticalController, Gains
-    from spikeosc.experiments.io import write_json
     from spikeosc.experiments.reach import run_reach, write_reach_outputs
 
     out = Path(out)

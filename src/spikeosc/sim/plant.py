@@ -21,7 +21,7 @@ smooth onset over `friction_v_scale` (even in velocity, so it cannot chatter).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 
 import mujoco
 import numpy as np
