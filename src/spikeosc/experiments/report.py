@@ -902,7 +902,7 @@ class _Run:
             out.append(_cmp("robots' networks one CPU core steps in real time (network only)", "robots_per_chip",
                             best["B"] * 1e3 / best["us_per_step"], "robots",
                             note=f"5 x {best['n']} LIF each, measured at B = {best['B']}; the paper's figure is robots "
-                                 "per Neurogrid board", paper=[800]))
+                                 "on one Neurogrid", paper=[800]))
         return out
 
 
