@@ -668,16 +668,32 @@ class _Run:
         cfg = self.cfg
         out = self.out / "draw"
         out.mkdir(parents=True, exist_ok=True)
-        if not self.controller_path.exists():
-            raise ReportError(f"no compiled controller at {self.controller_path} (the controller stage failed)")
         dcfg = replace(DrawConfig(), shape=cfg.draw_shape, perturb=cfg.draw_perturb, duration=cfg.draw_duration)
         pcfg = PlantConfig()
         opts = self.opts()
-        compiled = load_compiled(self.controller_path)
+        try:  # `spikeosc draw` builds its own network, its ridge validated for contact-time noise
+            from spikeosc.commands.draw import DRAW_NOISE_T_AVG
+        except ImportError:
+            DRAW_NOISE_T_AVG = None
+        own_build = DRAW_NOISE_T_AVG is not None and hasattr(opts, "noise_t_avg")
+        if own_build:
+            from spikeosc.experiments.neural import compile_for
+
+            opts = replace(opts, noise_t_avg=DRAW_NOISE_T_AVG)
+            self.p.step("building the drawing network", 0, 1)
+            compiled = compile_for(self.robot, opts, cfg.main_seed)
+            self.p.step("building the drawing network", 1, 1)
+            controller_file = out / "controller.npz"
+            compiled.save(controller_file)
+        else:
+            if not self.controller_path.exists():
+                raise ReportError(f"no compiled controller at {self.controller_path} (the controller stage failed)")
+            controller_file = self.controller_path
+            compiled = load_compiled(controller_file)
         ctrl = make_runtime(compiled, opts, cfg.main_seed)
         result = run_draw(ctrl, "neural", cfg.main_seed, out, dcfg, pcfg, reference=AnalyticalController(self.robot),
                           on_progress=lambda d, t: self.p.step("drawing", d, t),
-                          extra_params={"neural": opts.to_dict(), "controller_file": str(self.controller_path),
+                          extra_params={"neural": opts.to_dict(), "controller_file": str(controller_file),
                                         "compiled_settings": getattr(compiled, "settings", {})})
         result.metrics["neurons_per_pool"] = int(ctrl.pool_sizes[0])
         result.metrics["total_neurons"] = int(ctrl.n_neurons)
@@ -692,6 +708,8 @@ class _Run:
             if path is not None:
                 video = Path(path).relative_to(self.out).as_posix()
         figs = [Path(f) for f in written["figures"] if f.endswith(".png")]
+        reach_t = self.compiled.settings.get("noise_t_avg") if self.compiled is not None else None
+        ridge = float(np.mean([p.info.get("reg", float("nan")) for p in compiled.pools]))
         keys = ("inplane_rmse_m", "inplane_max_error_m", "contact_fraction", "lift_offs", "pen_height_p95_m",
                 "normal_force_mean_n", "normal_force_commanded_n", "surface_peak_displacement_m",
                 "surface_peak_speed_m_s", "peak_ee_speed_m_s", "stable", "stability_checks", "laps",
@@ -711,10 +729,16 @@ class _Run:
                  "cm", note=f"{m['perturbation']}; the controller stayed " + ("stable" if m["stable"] else "UNSTABLE")),
         ]
         flags = _opts_flags(opts, ("decode",))
+        if own_build:  # the command builds the same network (same options and seed)
+            flags += f" --neurons {opts.neurons}" if opts.neurons != 256 else ""
+        else:
+            flags += f" --controller-file {_shell_path(controller_file)}"
         vflag = " --video" if cfg.video else ""
         return {
             "title": "Drawing on a shaken surface (Sec. IV.A)",
             "results": {"metrics": {k: m[k] for k in keys if k in m}, "video": video, "video_message": video_msg,
+                        "network": {"file": Path(controller_file).relative_to(self.out).as_posix(),
+                                    "own_build": own_build, "noise_t_avg_s": opts.noise_t_avg, "mean_ridge": ridge},
                         "gains_kp": list(dcfg.kp), "duration_s": dcfg.duration},
             "tables": [_table(f"Drawing a {m['shape']} with {m['total_neurons']} spiking neurons under "
                               f"{m['perturbation']} ({m['sim_time_s']:.1f} s of robot time)", ["metric", "value"],
@@ -729,9 +753,12 @@ class _Run:
             "video_message": video_msg,
             "comparisons": comparisons,
             "command": f"spikeosc draw --shape {cfg.draw_shape} --perturb {cfg.draw_perturb} --controller neural "
-                       f"--controller-file {_shell_path(self.controller_path)} --duration {cfg.draw_duration:g} "
-                       f"--seed {cfg.main_seed}{flags}{vflag} --out {_shell_path(out)}",
-            "text": video_msg,
+                       f"--duration {cfg.draw_duration:g} --seed {cfg.main_seed}{flags}{vflag} --out {_shell_path(out)}",
+            "text": (f"The drawing network is built as `spikeosc draw` builds it: {opts.neurons} neurons per pool, "
+                     f"its decoder ridge validated against {opts.noise_t_avg:g} s of spike noise"
+                     + (f" (the reaching network above: {reach_t:g} s)" if reach_t is not None else "")
+                     + f"; mean ridge over pools {ridge:.2g}. " if own_build else
+                     "The drawing uses the reaching network compiled above. ") + video_msg,
         }
 
     # 6 ---------------------------------------------------------------------------------
