@@ -11,7 +11,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from spikeosc.cli import UserError, app
-from spikeosc.commands.common import stderr
+from spikeosc.commands.common import stderr, stdout
 
 
 class RichProgress:
@@ -43,7 +43,7 @@ class RichProgress:
 def reproduce(
     out: Path = typer.Option(Path("out/report"), help="directory for index.html, report.json and every figure"),
     quick: bool = typer.Option(False, "--quick", help="fewer seeds and reaches, a short drawing, the quick "
-                                                      "benchmark (a few minutes instead of about half an hour)"),
+                                                      "benchmark (1-2 minutes instead of 6-9)"),
     render_only: bool = typer.Option(False, "--render-only", help="only re-render DIR/index.html from DIR/report.json"),
 ) -> None:
     """Reproduce the paper: Table I, Fig. 3, Fig. 4A-C, Fig. 1B, drawing, speed; one HTML page."""
@@ -77,8 +77,26 @@ def reproduce(
             report = run(out, cfg, p, argv=argv)
         except ReportError as exc:
             raise UserError(str(exc)) from None
+    stdout.print(summary_table(report))
     failed = [k for k, s in report["sections"].items() if s.get("status") != "ok"]
     stderr.print(f"wrote {out / 'index.html'} and {out / 'report.json'} in {time.perf_counter() - t0:.0f} s"
                  + (f"; missing: {', '.join(failed)} (see the page)" if failed else ""))
     if any(report["sections"][k].get("status") == "failed" for k in failed):
         raise typer.Exit(1)
+
+
+def summary_table(report: dict):
+    """The page's paper-vs-ours rows as a terminal table, so the first command shows results."""
+    from rich.table import Table
+
+    from spikeosc.experiments.report_html import fmt
+
+    table = Table(title="spikeosc reproduces Menon et al. (2014): the paper's numbers beside ours")
+    for col in ("result", "paper", "where", "ours"):
+        table.add_column(col, justify="right" if col in ("paper", "ours") else "left")
+    for name, sec in report["sections"].items():
+        for c in sec.get("comparisons", []):
+            paper = c.get("paper_text") or fmt(c.get("paper"))
+            ours = fmt(c.get("ours")) + (f" {c['unit']}" if c.get("unit") and c.get("ours") is not None else "")
+            table.add_row(c["quantity"], paper, c.get("cite", ""), ours)
+    return table
