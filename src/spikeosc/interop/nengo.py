@@ -23,9 +23,11 @@ What is carried over exactly, and what differs from spikeosc's runtime (`NeuralC
 from __future__ import annotations
 
 import math
-import re
 
 import numpy as np
+
+# The Ensembles must get exactly the drive the runtime's kernel computes: share its helpers.
+from spikeosc.runtime.controller import _affine_drive, _torque_index
 
 NENGO_MISSING = "nengo is not installed; pip install spikeosc[nengo]"
 DEFAULT_FILTER_TAU = 0.02  # the runtime's host filter (spikeosc.runtime.controller)
@@ -46,28 +48,6 @@ def _parts():
     return nengo_parts
 
 
-def _torque_index(name: str, outputs: tuple[str, ...]) -> int:
-    if name in outputs:
-        return outputs.index(name)
-    m = re.fullmatch(r"tau(\d+)", name)
-    if m is None:
-        raise ValueError(f"pool output {name!r} is not one of the torques {outputs}")
-    return int(m.group(1))
-
-
-def _affine_drive(model, params: dict, d: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(gain, bias) with the kernel's drive = gain (e.s) + bias, read off the model itself so the
-    Ensemble gets exactly what the runtime computes (LIF current, or QIF input rate in Hz)."""
-
-    def f(es: float) -> np.ndarray:
-        u = model.drive(np.full(n, es), d)
-        return model.current(u, params) if model.name == "lif" else u
-
-    c = np.asarray(f(0.0), dtype=float)
-    g = np.asarray(f(1.0), dtype=float) - c
-    if not np.allclose(f(-0.5), c - 0.5 * g, rtol=1e-9, atol=1e-9):
-        raise ValueError(f"neuron model {model.name!r} has a drive that is not affine in e.s")
-    return g, c
 
 
 def runtime_initial_states(compiled, seed: int) -> list[dict[str, np.ndarray]]:
