@@ -20,59 +20,14 @@ import json
 import os
 import platform
 import time
-from dataclasses import dataclass, field
 
 import numba
 import numpy as np
 
+# The synthetic network of Neurobot's shape lives with `spikeosc bench`, which uses it too.
+from spikeosc.commands.bench import synthetic
 from spikeosc.nef.neurons import LIF, NeurogridQIF
 from spikeosc.runtime import NeuralController
-
-INPUTS = ("q0", "q1", "q2", "f0", "f1", "f2")
-OUTPUTS = ("tau0", "tau1", "tau2")
-DOMAINS = [(("q1", "q2", "f0"), ("tau0", "tau1")), (("q0", "q1", "f1"), ("tau0", "tau1")),
-           (("q0", "q2", "f2"), ("tau0", "tau2")), (("q1", "q2", "f2"), ("tau1", "tau2")),
-           (("q0", "q1", "q2"), ("tau1", "tau2"))]
-
-
-@dataclass
-class _Pool:
-    domain: tuple
-    lo: np.ndarray
-    hi: np.ndarray
-    outputs: tuple
-    encoders: np.ndarray
-    neuron: str
-    params: dict
-    decoders: np.ndarray
-    neuron_config: dict = field(default_factory=dict)
-
-
-@dataclass
-class _Compiled:
-    pools: list
-    model: object
-    inputs: tuple = INPUTS
-    outputs: tuple = OUTPUTS
-
-    def neuron_model(self, p):
-        return self.model
-
-
-def synthetic(model, n=256, seed=0):
-    rng = np.random.default_rng(seed)
-    pools = []
-    for domain, outs in DOMAINS:
-        lim = np.array([np.deg2rad(30) if d[0] == "q" else 5.5 for d in domain])
-        enc = rng.normal(size=(n, 3))
-        enc /= np.linalg.norm(enc, axis=1, keepdims=True)
-        params = model.sample(n, rng)
-        s = rng.uniform(-1, 1, (1000, 3))
-        A = model.rates(model.drive(s @ enc.T, 3), params)
-        Y = np.stack([np.sin(s[:, 0]) * s[:, 2], np.cos(s[:, 1]) * s[:, 0]], 1) * 0.3
-        dec = np.linalg.solve(A.T @ A + (0.1 * A.max()) ** 2 * len(s) * np.eye(n), A.T @ Y)
-        pools.append(_Pool(domain, -lim, lim, outs, enc, model.name, params, dec))
-    return _Compiled(pools, model)
 
 
 def build(model_name, n, files):
