@@ -4,12 +4,13 @@ interrupted run never leaves a half-written file that looks whole."""
 from __future__ import annotations
 
 import json
-import os
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from spikeosc.atomic import atomic_write
 
 
 class OutputError(OSError):
@@ -28,17 +29,7 @@ def ensure_writable_dir(path: str | Path) -> Path:
 
 
 def _atomic(path: Path, write, suffix: str) -> Path:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, write, suffix)
 
 
 def _jsonable(obj: Any) -> Any:

@@ -10,8 +10,9 @@ import html
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
+
+from spikeosc.atomic import atomic_write
 
 CSS = """
 body{font-family:-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;max-width:1180px;margin:0 auto;
@@ -197,16 +198,4 @@ def write_html(out: str | os.PathLike) -> Path:
     out = Path(out)
     report = json.loads((out / "report.json").read_text())
     text = render(report)
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=".index.html.", suffix=".html")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, out / "index.html")
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return out / "index.html"
+    return atomic_write(out / "index.html", lambda tmp: Path(tmp).write_text(text, encoding="utf-8"), ".html")

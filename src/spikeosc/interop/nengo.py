@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 # The Ensembles must get exactly the drive the runtime's kernel computes: share its helpers.
+from spikeosc.atomic import atomic_write
 from spikeosc.runtime.controller import _affine_drive, _torque_index
 
 NENGO_MISSING = "nengo is not installed; pip install spikeosc[nengo]"
@@ -471,9 +472,7 @@ def export(compiled, path, filter_tau: float = DEFAULT_FILTER_TAU, seed: int | N
     `spikeosc.interop.nengo_parts` importable (spikeosc installed) and a compatible nengo.
     dt is only the demo step of the script's __main__ (1 ms LIF, 0.25 ms QIF by default).
     """
-    import os
     import pickle
-    import tempfile
     from pathlib import Path
 
     path = Path(path)
@@ -487,20 +486,7 @@ def export(compiled, path, filter_tau: float = DEFAULT_FILTER_TAU, seed: int | N
         data = _script(spec, source, path.name, dt, seed).encode("utf-8")
     else:
         data = pickle.dumps(parts.build_network(spec, seed=seed), protocol=pickle.HIGHEST_PROTOCOL)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would hide the export from its users
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
 
 
 __all__ = ["EXPORT_FORMATS", "NENGO_MISSING", "NengoController", "export", "NengoUnavailable", "controller_spec",

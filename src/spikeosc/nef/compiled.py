@@ -20,13 +20,13 @@ from __future__ import annotations
 import io
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from spikeosc.atomic import atomic_write
 from spikeosc.nef.neurons import MODELS, model_from_config
 
 FORMAT = "spikeosc-compiled-controller"
@@ -144,20 +144,11 @@ class CompiledController:
             "pools": pools_meta,
         }
         arrays["header"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
+        def write(tmp: str) -> None:
+            with open(tmp, "wb") as fh:  # a handle: np.savez would append ".npz" to a name
                 np.savez(fh, **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            _chmod_default(tmp)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+
+        return atomic_write(path, write)
 
     # ------------------------------------------------------------------------------ load
     @classmethod
@@ -252,10 +243,3 @@ class CompiledController:
                    outputs=tuple(header["outputs"]), pools=pools, settings=header["settings"],
                    seed=int(header["seed"]), version=header["version"],
                    build_time_s=float(header["build_time_s"]))
-
-
-def _chmod_default(path) -> None:
-    # mkstemp creates 0600; the renamed result should get the usual umask-based permissions
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from spikeosc.atomic import atomic_write
 from spikeosc.nef.compiled import CompiledPool
 from spikeosc.nef.tuning import measured_rates, pool_drive
 
@@ -113,23 +113,7 @@ def fig3(pool: CompiledPool, path: str | os.PathLike, output: int = 0, settings:
             ax.set_yticks([])
     fig.suptitle(title or f"pool {{{', '.join(pool.domain)}}}: {pool.outputs[output]} = {pool.functions[output]}",
                  fontsize=10)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=90)
-        _chmod_default(tmp)
-        os.replace(tmp, path)
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=90, format="png"), ".png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
-
-
-def _chmod_default(path) -> None:
-    # mkstemp creates 0600; the renamed result should get the usual umask-based permissions
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
