@@ -46,7 +46,7 @@ class PostureTask:
         if not (self.kp.shape == self.kd.shape == self.rest.shape == (n,)):
             raise ValueError(f"posture gains need {n} values each")
 
-    def __call__(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+    def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
         q = np.atleast_2d(q)
         qdot = np.atleast_2d(qdot)
         out = np.empty_like(q)

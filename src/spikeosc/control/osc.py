@@ -79,7 +79,7 @@ class TaskDamping:
         self.robot = robot
         self.kv = np.asarray(kv, dtype=float)
 
-    def __call__(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+    def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
         q = np.atleast_2d(q)
         qdot = np.atleast_2d(qdot)
         out = np.empty_like(q)

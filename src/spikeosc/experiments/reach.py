@@ -84,10 +84,9 @@ def run_reach(
     if damping_on_host:
         terms.append(TaskDamping(robot, gains.kv))
     pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
-    host = None if not terms else (lambda q, qd: sum(t(q, qd) for t in terms))
     t0 = time.perf_counter()
     log = run_loop(p, controller, pd, traj, traj.duration, q_start, reference=reference,
-                   on_progress=on_progress, on_step=on_step, host=host)
+                   on_progress=on_progress, on_step=on_step, host=terms)
     wall = time.perf_counter() - t0
     m = reach_metrics(log, traj)
     m["force_clip_fraction"] = pd.clip_fraction

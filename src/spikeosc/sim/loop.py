@@ -8,7 +8,7 @@ the paper's computer did.
 
 from __future__ import annotations
 
-from typing import Callable, Protocol
+from typing import Callable, Protocol, Sequence
 
 import time
 
@@ -24,6 +24,14 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
 
+class HostTerm(Protocol):
+    """Joint torques the host adds beside the controller's, from the measured state (B, n) and
+    the task command f* (B, m) of the same control step: a null-space posture task, the PD's
+    damping on the host, an adaptive term that learns from f*. `reset()`, where a term has one,
+    is called at the start of each episode."""
+    def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray: ...
+
+
 def run_loop(
     plant: Plant,
     controller: Controller,
@@ -36,7 +44,7 @@ def run_loop(
     progress_every: int = 500,
     on_step: Callable[[int], None] | None = None,
     target_online: Callable[[int, float, Plant], np.ndarray | tuple[np.ndarray, np.ndarray]] | None = None,
-    host: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    host: Sequence[HostTerm] = (),
 ) -> dict[str, np.ndarray]:
     """Run one episode; returns the log (time first axis, then batch): t, q, q_meas, x, x_des, f, tau.
 
@@ -53,9 +61,10 @@ def run_loop(
     returns x_des (B, 3), or (x_des, xdot_des) to track a moving target: the PD's damping then
     acts on the velocity error, f* = kp (x_des - x) - kv (xdot - xdot_des).
 
-    `host(q_meas, qdot_est)` adds the host's own joint torques to the controller's (a redundant
-    arm's null-space posture task, `spikeosc.control.nullspace`); `tau` logs the sum, `tau_ref`
-    the reference controller's part alone, to compare with the controller's part in `tau_ctrl`.
+    Each of the `host` terms, `term(q_meas, qdot_est, f*)`, adds the host's own joint torques to
+    the controller's (a redundant arm's null-space posture task, `spikeosc.control.nullspace`;
+    the PD's damping, `TaskDamping`); `tau` logs the sum, `tau_ref` the reference controller's
+    part alone, to compare with the controller's part in `tau_ctrl`.
 
     A controller with `prime(q, f)` (a layered network) is run on the start state before the
     loop, as a controller's network runs before the robot's brakes are released.
@@ -84,7 +93,11 @@ def run_loop(
     meas = plant.reset(q_start)
     if hasattr(controller, "prime"):
         controller.prime(meas.q, np.zeros((B, 3)))
-    if host is not None:
+    host = tuple(host)
+    for term in host:
+        if hasattr(term, "reset"):
+            term.reset()
+    if host:
         log["tau_ctrl"] = np.empty((steps, B, n))
     last_q, last_qdot = meas.q.copy(), meas.qdot.copy()
     faults = np.zeros(B, dtype=np.int64)
@@ -127,9 +140,9 @@ def run_loop(
         t0 = time.perf_counter()
         tau = controller(meas.q, f)
         controller_time += time.perf_counter() - t0
-        if host is not None:
+        if host:
             log["tau_ctrl"][k] = tau
-            tau = tau + host(meas.q, meas.qdot)
+            tau = tau + sum(term(meas.q, meas.qdot, f) for term in host)
         log["q"][k] = plant.q
         log["q_meas"][k] = meas.q
         log["f"][k] = f
