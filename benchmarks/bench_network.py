@@ -24,8 +24,8 @@ import time
 import numba
 import numpy as np
 
-# The synthetic network of Neurobot's shape lives with `spikeosc bench`, which uses it too.
-from spikeosc.commands.bench import synthetic
+# The synthetic network of Neurobot's shape lives with the speed experiments (spikeosc bench).
+from spikeosc.experiments.speed import synthetic
 from spikeosc.nef.neurons import LIF, NeurogridQIF
 from spikeosc.runtime import NeuralController
 
