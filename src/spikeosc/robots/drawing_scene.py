@@ -36,6 +36,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from spikeosc.atomic import atomic_write
 from spikeosc.robots.model import RobotModel, builtin_path
 
 PEN_GEOM = "pen_tip"
@@ -126,13 +127,11 @@ def build_scene_spec(cfg: SceneConfig = SceneConfig(), robot_xml: str | Path | N
 
 def write_scene(path: str | Path, cfg: SceneConfig = SceneConfig(), robot_xml: str | Path | None = None) -> Path:
     """Write the scene MJCF (atomically) and return its path; the Plant loads it from there."""
-    from spikeosc.experiments.io import _atomic
-
     spec = build_scene_spec(cfg, robot_xml)
     spec.compile()
     xml = spec.to_xml()
     path = Path(path)
-    return _atomic(path, lambda tmp: Path(tmp).write_text(xml), ".xml")
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(xml), ".xml")
 
 
 def scene_robot(path: str | Path) -> RobotModel:
