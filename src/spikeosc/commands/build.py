@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 
 import typer
@@ -11,11 +10,8 @@ from rich.console import Console
 from rich.table import Table
 
 from spikeosc.cli import UserError, app
-import numpy as np
-
 from spikeosc.commands.common import progress_bar
 from spikeosc.commands.robot_options import load_robot, profile_for
-from spikeosc.robots.fingerprint import fingerprint
 
 NEURONS = ("qif", "lif")
 ENCODERS = ("basis-pursuit", "random")
@@ -82,8 +78,7 @@ def build(
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar or table"),
 ) -> None:
     """Compile the robot's task-space controller into spiking neuron pools, written to one file."""
-    from spikeosc.factor import FactorizationError, factor_robot
-    from spikeosc.nef.compile import compile_controller
+    from spikeosc.factor import FactorizationError
 
     for name, value, allowed in (("--neuron", neuron, NEURONS), ("--encoders", encoders, ENCODERS),
                                  ("--tuning", tuning, TUNINGS), ("--input-mode", input_mode, INPUT_MODES)):
@@ -118,32 +113,21 @@ def build(
     rm = load_robot(robot, model, site, body, offset)
     prof = profile_for(rm, home=home, domain_deg=joint_range, force_limit=force_range, max_dim=max_dim)
     layering = layering or prof.layering
-    max_dim, force_range = prof.max_dim, prof.gains.force_limit
+    max_dim = prof.max_dim
     if neurons is None:
         neurons = prof.neurons
         check_build_memory(neurons, n_mesh, max_dim, encoders)
-    t0 = time.perf_counter()
-    try:
-        fz = factor_robot(rm, max_dim=max_dim, force_range=force_range, n_mesh=n_mesh,
-                          domain=(np.array(prof.domain_lo), np.array(prof.domain_hi)), gravity=gravity,
-                          pattern=layering)
-    except FactorizationError as exc:
-        raise UserError(str(exc)) from None
-    t_factor = time.perf_counter() - t0
-    if not fz.pools:
-        raise UserError(f"the control law of {rm.name!r} has no pools to compile")
-    with progress_bar("compiling pools", len(fz.pools), enabled=not quiet) as update:
-        ctrl = compile_controller(fz, neurons=neurons, neuron=neuron, encoders=encoders,
-                                  tuning=tuning, seed=seed, n_mesh=n_mesh, reg=reg,
-                                  noise_t_avg=noise_t_avg or None,
-                                  input_mode=input_mode, progress=update,
-                                  neuron_config=None if tau_ref is None else {"tau_ref": tau_ref})
-    ctrl.settings["factor_time_s"] = t_factor
-    ctrl.settings.update({"max_dim": max_dim, "domain_lo": list(prof.domain_lo),
-                          "domain_hi": list(prof.domain_hi), "force_range": force_range,
-                          "layers": fz.n_layers, "gravity": bool(gravity), "pattern": layering})
-    ctrl.model = fingerprint(rm)
-    ctrl.build_time_s += t_factor
+    from spikeosc.experiments.neural import BuildExtras, NeuralOptions, compile_for
+
+    opts = NeuralOptions(neurons=neurons, neuron=neuron, encoders=encoders, tuning=tuning, input_mode=input_mode,
+                         noise_t_avg=noise_t_avg)
+    extras = BuildExtras(n_mesh=n_mesh, reg=reg, neuron_config=None if tau_ref is None else {"tau_ref": tau_ref})
+    with progress_bar("compiling pools", len(prof.domain_lo), enabled=not quiet) as update:
+        try:
+            ctrl = compile_for(rm, opts, seed, profile=prof, progress=update, gravity=gravity, pattern=layering,
+                               extras=extras)
+        except (FactorizationError, ValueError) as exc:
+            raise UserError(str(exc)) from None
     from spikeosc.nef.validate import validate_controller
 
     validate_controller(ctrl, str(out))  # never write what the loader would reject

@@ -12,7 +12,6 @@ from spikeosc.commands.common import (MAX_DURATION_S, check_build_memory, check_
                                       check_seconds, check_seed, progress_bar, stderr, stdout)
 from spikeosc.experiments.io import OutputError, ensure_writable_dir, output_lock, to_json
 
-DRAW_NOISE_T_AVG = 0.03
 # Drawing speed bound (m/s). The task-space PD (kp 60 N/m on ~0.5 kg of arm: a natural frequency of
 # ~11 rad/s) follows a shape of half-size S only while the target's angular rate speed/S stays
 # well under that; at the largest shape (0.06 m) ~5 rad/s is 0.3 m/s. Faster targets are not
@@ -92,85 +91,43 @@ def draw(
         cfg.validate()
     except (DrawingError, ValueError) as exc:
         raise UserError(str(exc)) from None
-    compiled_file = None
     if controller == "neural" and controller_file is not None:  # a bad file costs nothing yet
-        from spikeosc.nef.validate import load_validated
+        from spikeosc.experiments.neural import load_compiled
+        from spikeosc.nef.compiled import CompiledFileError
+        from spikeosc.robots.fingerprint import fingerprint
+        from spikeosc.robots.model import RobotModel
 
-        compiled_file = load_validated(controller_file)
+        try:
+            load_compiled(controller_file).check_model(fingerprint(RobotModel.builtin("neurobot")))
+        except CompiledFileError as exc:
+            raise UserError(str(exc)) from None
     try:
         out = ensure_writable_dir(out)
     except OutputError as exc:
         raise UserError(str(exc)) from None
     with output_lock(out):
         pcfg = PlantConfig(sensor_fault_rate=float(sensor_fault_rate), fault_seed=int(seed))
-        _draw(cfg, controller, seed, out, video, duration, neurons, controller_file, compiled_file, decode, json,
-              pcfg)
+        _draw(cfg, controller, seed, out, video, duration, neurons, controller_file, decode, json, pcfg)
 
 
-def _draw(cfg, controller, seed, out, video, duration, neurons, controller_file, compiled_file, decode, json,
-          pcfg):
-    from spikeosc.experiments.draw import render_video, run_draw, write_draw_outputs
+def _draw(cfg, controller, seed, out, video, duration, neurons, controller_file, decode, json, pcfg):
+    from spikeosc.experiments.draw import draw_experiment, render_video
+    from spikeosc.experiments.neural import DRAW_NOISE_T_AVG, NeuralOptions
+    from spikeosc.nef.compiled import CompiledFileError
 
-    # What an earlier run left here that this one will not rewrite would sit beside its results.
-    stale = [] if video else [out / "drawing.mp4"]
-    own = out / "controller.npz"
-    if controller != "neural" or (controller_file is not None and own.exists()
-                                  and own.resolve() != Path(controller_file).resolve()):
-        stale.append(own)
-    for p in stale:
-        if p.exists():
-            p.unlink()
-            stderr.print(f"removed {p.name} of an earlier run in {out}")
     steps = int(round(duration / pcfg.control_period))
-    extra: dict = {}
-    reference = None
-    if controller == "analytical":
-        from spikeosc.control.osc import AnalyticalController
-        from spikeosc.robots.model import RobotModel
-
-        ctrl = AnalyticalController(RobotModel.builtin("neurobot"))
-    else:
-        import time
-
-        from spikeosc.control.osc import AnalyticalController
-        from spikeosc.experiments.neural import NeuralOptions, compile_for, make_runtime
-        from spikeosc.robots.model import RobotModel
-
-        rm = RobotModel.builtin("neurobot")
-        # Pen contact responds to torque noise within tens of milliseconds, not over the
-        # ~0.3 s that reaching averages: decoders validated for 30 ms of spike noise (ridge
-        # 0.1 instead of 0.03 at 256/pool) kept the pen down 98.5-99.7 % of the time under
-        # random:0.05 (seeds 0, 1) against 86-87 % with the reaching build.
-        opts = NeuralOptions(neurons=neurons, decode=decode, noise_t_avg=DRAW_NOISE_T_AVG)
-        try:
-            if compiled_file is not None:
-                compiled = compiled_file
-                source = str(controller_file)
-            else:
-                t0 = time.perf_counter()
-                with progress_bar("building the network", 1):
-                    compiled = compile_for(rm, opts, seed)
-                stderr.print(f"built the controller ({neurons} neurons per pool) in {time.perf_counter() - t0:.1f} s")
-                compiled.save(out / "controller.npz")
-                source = str(out / "controller.npz")
-            ctrl = make_runtime(compiled, opts, seed)
-        except (ValueError, OSError) as exc:
-            raise UserError(str(exc)) from None
-        reference = AnalyticalController(rm)
-        extra = {"neural": opts.to_dict(), "controller_file": source,
-                 "compiled_settings": getattr(compiled, "settings", {})}
     with progress_bar(f"drawing ({controller})", steps) as update:
-        result = run_draw(ctrl, controller, seed, out, cfg, pcfg, reference=reference, on_progress=update,
-                          extra_params=extra)
-    if controller == "neural":
-        result.metrics["neurons_per_pool"] = int(ctrl.pool_sizes[0])
-        result.metrics["total_neurons"] = int(ctrl.n_neurons)
-    written = write_draw_outputs(result, out, f"neurobot draws a {result.metrics['shape']}: {controller} controller, "
-                                              f"seed {seed}")
+        try:
+            opts = NeuralOptions(neurons=neurons, decode=decode, noise_t_avg=DRAW_NOISE_T_AVG)
+            result, written = draw_experiment(cfg, controller, seed, out, pcfg, opts=opts,
+                                              controller_file=controller_file, video=video, on_progress=update,
+                                              log=stderr.print)
+        except (ValueError, OSError, CompiledFileError) as exc:
+            raise UserError(str(exc)) from None
     if video:
         with progress_bar("rendering drawing.mp4", 1):
             path, message = render_video(out)
-        (stderr.print if path else stderr.print)(("" if path else "warning: ") + message)
+        stderr.print(("" if path else "warning: ") + message)
         if path:
             written["video"] = [str(path)]
     doc = {"metrics": result.metrics, "params": result.params, "outputs": written}

@@ -35,6 +35,7 @@ from spikeosc.control.drawing import ShapePath, make_shape, parse_perturbation
 from spikeosc.control.osc import Gains, TaskPD
 from spikeosc.control.trajectory import ik
 from spikeosc.experiments.io import write_json, write_npz
+from spikeosc.experiments.metrics import EpisodeParts, episode_metrics
 from spikeosc.robots.drawing_scene import (PenFriction, SceneConfig, SceneIds, pen_normal_force,
                                           scene_robot, write_scene)
 from spikeosc.sim.loop import Controller, run_loop
@@ -297,22 +298,9 @@ def run_draw(
         perturbation=disp[:kept], shape_points=shape.points, t_draw=np.array(cfg.t_draw),
         lap_time=np.array(shape.lap_time),
     )
-    m = draw_metrics(log, cfg, plant_cfg)
-    m["force_clip_fraction"] = pd.clip_fraction
-    m["force_clip_fraction_per_axis"] = pd.clipped_components / max(pd.steps, 1)
-    m["sensor_fault_fraction"] = float(log["sensor_faults"][0]) / steps
-    if hasattr(controller, "input_saturation_fraction"):
-        m["input_saturation_fraction"] = float(controller.input_saturation_fraction)
-    if "tau_ref" in log:
-        d = log["tau"][:, 0] - log["tau_ref"][:, 0]
-        m["torque_error"] = np.sqrt(np.mean(d**2, axis=0)) / np.sqrt(np.mean(log["tau_ref"][:, 0] ** 2, axis=0))
-    m["real_time_factor"] = cfg.duration / wall
-    m["wall_time_s"] = wall
-    m["sim_time_s"] = cfg.duration
-    m["seed"] = seed
-    m["controller"] = controller_name
-    m["shape"] = shape.name
-    m["perturbation"] = pert.text
+    task = {**draw_metrics(log, cfg, plant_cfg), "shape": shape.name, "perturbation": pert.text}
+    m = episode_metrics(log, task, EpisodeParts(controller=controller, pd=pd, name=controller_name, seed=seed,
+                                                sim_time_s=cfg.duration, wall_s=wall, n_joints=robot.n))
     params = {
         "draw": cfg.to_dict(),
         "perturbation": pert.to_dict(),
@@ -338,6 +326,61 @@ def write_draw_outputs(result: DrawResult, out: Path, title: str) -> dict[str, l
     written["figures"] = [str(p) for p in drawing_figure(result.log, result.metrics, out, title)]
     written["scene"] = [result.params["scene_file"]]
     return written
+
+
+# ------------------------------------------------------------------------------ one drawing run
+def draw_experiment(cfg: DrawConfig, controller_name: str, seed: int, out: Path, plant_cfg: PlantConfig, *,
+                    opts=None, controller_file: Path | None = None,
+                    video: bool = False, on_progress: Callable[[int, int], None] | None = None,
+                    log: Callable[[str], None] = lambda s: None) -> tuple[DrawResult, dict[str, list[str]]]:
+    """One `spikeosc draw` run into `out` (Neurobot), in order:
+      1. remove what an earlier run left in `out` that this run will not rewrite (a video when
+         none is asked for, a controller.npz this run neither builds nor was given);
+      2. the controller: the analytical one, or the spiking network of `controller_file`, or one
+         built here with `opts` (NeuralOptions; default 256 QIF neurons per pool and the drawing's
+         ridge, DRAW_NOISE_T_AVG, validated for contact-time spike noise) by
+         experiments.neural.controller_for, saved as out/controller.npz;
+      3. run the drawing (run_draw), with the analytical controller as the torque reference of a
+         network, and write metrics.json, log.npz, the figures and scene.xml.
+    The video (render_video) is the caller's, after this. Returns (result, written paths); the
+    network's file is params["controller_file"].
+    Raises ValueError / CompiledFileError for a network that cannot run here."""
+    from spikeosc.control.osc import AnalyticalController
+    from spikeosc.experiments.neural import DRAW_NOISE_T_AVG, NeuralOptions, controller_for, make_runtime
+    from spikeosc.robots.model import RobotModel
+
+    out = Path(out)
+    stale = [] if video else [out / "drawing.mp4"]  # 1
+    own = out / "controller.npz"
+    if controller_name != "neural" or (controller_file is not None and own.exists()
+                                       and own.resolve() != Path(controller_file).resolve()):
+        stale.append(own)
+    for p in stale:
+        if p.exists():
+            p.unlink()
+            log(f"removed {p.name} of an earlier run in {out}")
+    rm = RobotModel.builtin("neurobot")  # 2
+    extra: dict = {}
+    reference = None
+    if controller_name == "analytical":
+        ctrl = AnalyticalController(rm)
+    else:
+        opts = opts or NeuralOptions(noise_t_avg=DRAW_NOISE_T_AVG)
+        if controller_file is None:
+            log(f"building the network ({opts.neurons} neurons per pool)")
+        src = controller_for(rm, opts, seed, file=controller_file, save_to=own)
+        if src.built:
+            log(f"built the controller ({opts.neurons} neurons per pool) in {src.build_s:.1f} s")
+        ctrl = make_runtime(src.compiled, opts, seed)
+        reference = AnalyticalController(rm)
+        extra = {"neural": opts.to_dict(), "controller_file": str(src.path),
+                 "compiled_settings": getattr(src.compiled, "settings", {})}
+    result = run_draw(ctrl, controller_name, seed, out, cfg, plant_cfg, reference=reference,  # 3
+                      on_progress=on_progress, extra_params=extra)
+    m = result.metrics
+    written = write_draw_outputs(result, out, f"neurobot draws a {m['shape']} under {m['perturbation']}: "
+                                              f"{controller_name} controller, seed {seed}")
+    return result, written
 
 
 # ---------------------------------------------------------------------------------------- video

@@ -1,8 +1,22 @@
-"""Neural-controller pieces of the experiments: building or loading a compiled controller, the
-runtime's construction from experiment options, and the spike raster of the paper's Fig. 1B."""
+"""Neural-controller pieces of the experiments: the one "controller for these options" (load a
+file, or build, with a cache keyed by the full build settings and the model fingerprint), the
+runtime's construction from experiment options, and the spike raster of the paper's Fig. 1B.
+
+`controller_for(robot, opts, seed, ...)` is how every experiment and command gets a compiled
+network, in order:
+  1. a file named by the caller (`file=`): loaded and validated, refused when it was compiled
+     for another robot model (its fingerprint);
+  2. else, with `cache_dir=`, the file there named by the hash of `build_settings(...)` (every
+     setting that changes the compiled arrays, and the model's fingerprint): reused when it
+     exists, refused when what it records disagrees with these options;
+  3. else built by `compile_for` (factorize over the robot profile's domain, compile the pools)
+     and saved to the cache file, or to `save_to=`, unless the caller saves it itself
+     (`save=False`: a worker process hands the build back to the process that writes files).
+"""
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -27,7 +41,8 @@ class NeuralOptions:
     input_mode: str = "deterministic"
     backend: str = "spikeosc"  # or "nengo": the same compiled network stepped by nengo.Simulator
     # Averaging time (s) of spike noise when the build validates the decoder ridge (None: the
-    # build's default, spikeosc.nef.compile.DEFAULT_NOISE_T_AVG). A contact task wants less.
+    # build's default, spikeosc.nef.compile.DEFAULT_NOISE_T_AVG; 0: static error only). A contact
+    # task wants less (DRAW_NOISE_T_AVG).
     noise_t_avg: float | None = None
 
     def to_dict(self) -> dict:
@@ -42,11 +57,72 @@ class NeuralOptions:
         return kw
 
 
+# Averaging time (s) of spike noise for the drawing network's decoder ridge. Pen contact responds
+# to torque noise within tens of milliseconds, not over the ~0.3 s that reaching averages:
+# decoders validated for 30 ms of spike noise (ridge 0.1 instead of 0.03 at 256/pool) kept the
+# pen down 98.5-99.7 % of the time under random:0.05 (seeds 0, 1) against 86-87 % with the
+# reaching build. `spikeosc draw` and the report's drawing stage build with it.
+DRAW_NOISE_T_AVG = 0.03
+
+
+@dataclass(frozen=True)
+class BuildExtras:
+    """Build settings beyond NeuralOptions that only `spikeosc build` exposes (defaults: every
+    experiment's): mesh points per input, a fixed ridge (None: validated), neuron parameters."""
+
+    n_mesh: int = 10
+    reg: float | None = None
+    neuron_config: dict | None = None
+
+    def compile_kwargs(self) -> dict:
+        kw: dict = {"n_mesh": self.n_mesh}
+        if self.reg is not None:
+            kw["reg"] = self.reg
+        if self.neuron_config is not None:
+            kw["neuron_config"] = dict(self.neuron_config)
+        return kw
+
+
+def _build_noise_t_avg(opts: NeuralOptions) -> dict:
+    """compile_controller's noise_t_avg argument for `opts` (absent: its default; 0: None)."""
+    return {} if opts.noise_t_avg is None else {"noise_t_avg": opts.noise_t_avg or None}
+
+
+def build_settings(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None, gravity: bool = True,
+                   pattern: str | None = None, extras: BuildExtras = BuildExtras()) -> dict:
+    """Every setting that changes a compiled controller's arrays (what compile_for uses), with the
+    robot model's fingerprint and the package version; its hash names the cached file."""
+    import spikeosc
+    from spikeosc.robots.fingerprint import fingerprint
+    from spikeosc.robots.profile import robot_profile
+
+    profile = profile or robot_profile(robot)
+    return {"spikeosc": spikeosc.__version__, "model": fingerprint(robot), "neurons": int(opts.neurons),
+            "neuron": opts.neuron, "encoders": opts.encoders, "tuning": opts.tuning,
+            "input_mode": opts.input_mode, "noise_t_avg": opts.noise_t_avg, "seed": int(seed),
+            "domain_lo": [float(v) for v in profile.domain_lo], "domain_hi": [float(v) for v in profile.domain_hi],
+            "force_range": float(profile.gains.force_limit), "max_dim": int(profile.max_dim),
+            "gravity": bool(gravity), "pattern": pattern or profile.layering, "extras": asdict(extras)}
+
+
+def cached_controller_path(cache_dir: str | Path, robot: RobotModel, opts: NeuralOptions, seed: int,
+                           profile=None, gravity: bool = True, pattern: str | None = None,
+                           extras: BuildExtras = BuildExtras()) -> Path:
+    """Where controller_for caches (and looks for) the controller of these settings in cache_dir:
+    <neurons>-seed<seed>-<hash of build_settings>.npz."""
+    from spikeosc.experiments.io import settings_hash
+
+    h = settings_hash(build_settings(robot, opts, seed, profile, gravity, pattern, extras), 8)
+    return Path(cache_dir) / f"{int(opts.neurons)}-seed{int(seed)}-{h}.npz"
+
+
 def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None, progress=None,
-                gravity: bool = True, pattern: str | None = None):
+                gravity: bool = True, pattern: str | None = None, extras: BuildExtras = BuildExtras()):
     """Factorize the robot's control law over its profile's domain (joint box around the
     nominal posture, force limit, maximum pool dimension) and compile it into spiking pools.
-    gravity=False compiles J^T f alone (for a robot that compensates gravity, e.g. a Franka)."""
+    gravity=False compiles J^T f alone (for a robot that compensates gravity, e.g. a Franka).
+    Raises spikeosc.factor.FactorizationError for a law that cannot be factorized, ValueError for
+    one with no pools."""
     from spikeosc.factor import factor_robot
     from spikeosc.nef import compile_controller
     from spikeosc.robots.fingerprint import fingerprint
@@ -54,25 +130,82 @@ def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None,
 
     profile = profile or robot_profile(robot)
     pattern = pattern or profile.layering
+    t0 = time.perf_counter()
     fact = factor_robot(robot, max_dim=profile.max_dim, force_range=profile.gains.force_limit,
-                        domain=(np.array(profile.domain_lo), np.array(profile.domain_hi)),
+                        n_mesh=extras.n_mesh, domain=(np.array(profile.domain_lo), np.array(profile.domain_hi)),
                         gravity=gravity, pattern=pattern)
-    extra = {} if opts.noise_t_avg is None else {"noise_t_avg": opts.noise_t_avg}
+    t_factor = time.perf_counter() - t0
+    if not fact.pools:
+        raise ValueError(f"the control law of {robot.name!r} has no pools to compile")
     compiled = compile_controller(
         fact, neurons=opts.neurons, neuron=opts.neuron, encoders=opts.encoders, tuning=opts.tuning, seed=seed,
-        progress=progress, **extra,
+        input_mode=opts.input_mode, progress=progress, **_build_noise_t_avg(opts), **extras.compile_kwargs(),
     )
     compiled.model = fingerprint(robot)
     compiled.settings.update({"domain_lo": list(profile.domain_lo), "domain_hi": list(profile.domain_hi),
                               "force_range": profile.gains.force_limit, "gravity": bool(gravity),
-                              "pattern": pattern, "layers": fact.n_layers})
+                              "pattern": pattern, "layers": fact.n_layers, "max_dim": profile.max_dim,
+                              "factor_time_s": t_factor})
+    compiled.build_time_s += t_factor
     return compiled
 
 
-def load_compiled(path: str | Path):
-    from spikeosc.nef.compiled import CompiledController
+@dataclass
+class ControllerSource:
+    """What controller_for returns: the network, the file it came from or was saved to (None:
+    built and not saved), whether it was built now, and how long that took (s)."""
 
-    return CompiledController.load(path)
+    compiled: object
+    path: Path | None
+    built: bool
+    build_s: float = 0.0
+
+
+# What a cached file must record as this run's options (the hash in its name says the rest).
+_CACHE_CHECKED = ("neuron", "encoders", "tuning")
+
+
+def controller_for(robot: RobotModel, opts: NeuralOptions, seed: int, *, file: str | Path | None = None,
+                   cache_dir: str | Path | None = None, save_to: str | Path | None = None, save: bool = True,
+                   profile=None, gravity: bool = True, pattern: str | None = None,
+                   extras: BuildExtras = BuildExtras(), progress=None) -> ControllerSource:
+    """The compiled controller for these options: a given file, the cached build, or a new build
+    (see the module docstring). Raises CompiledFileError for a file that is invalid or for another
+    model, ValueError for a cached file that records other options."""
+    from spikeosc.nef.validate import load_validated, validate_controller
+    from spikeosc.robots.fingerprint import fingerprint
+
+    if file is not None:
+        compiled = load_validated(file)
+        compiled.check_model(fingerprint(robot))
+        return ControllerSource(compiled, Path(file), built=False)
+    target = None if save_to is None else Path(save_to)
+    if cache_dir is not None:
+        target = cached_controller_path(cache_dir, robot, opts, seed, profile, gravity, pattern, extras)
+        if target.is_file():
+            compiled = load_validated(target)
+            compiled.check_model(fingerprint(robot))
+            want = {k: getattr(opts, k) for k in _CACHE_CHECKED}
+            have = {k: compiled.settings.get(k) for k in _CACHE_CHECKED}
+            if have != want:
+                raise ValueError(f"{target} was built with {have}, not {want}; remove it")
+            return ControllerSource(compiled, target, built=False)
+    t0 = time.perf_counter()
+    compiled = compile_for(robot, opts, seed, profile=profile, progress=progress, gravity=gravity,
+                           pattern=pattern, extras=extras)
+    build_s = time.perf_counter() - t0
+    if target is not None and save:
+        validate_controller(compiled, str(target))  # never write what the loader would reject
+        target.parent.mkdir(parents=True, exist_ok=True)
+        compiled.save(target)
+    return ControllerSource(compiled, target, built=True, build_s=build_s)
+
+
+def load_compiled(path: str | Path):
+    """A compiled controller file, validated (spikeosc.nef.validate.load_validated)."""
+    from spikeosc.nef.validate import load_validated
+
+    return load_validated(path)
 
 
 BACKENDS = ("spikeosc", "nengo")
@@ -169,25 +302,16 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     analytical controller is evaluated on the same measured states at every step as the
     reference for the torque error.
     """
-    import time
-
     from spikeosc.control.osc import AnalyticalController
     from spikeosc.experiments.reach import run_reach, write_reach_outputs
-    from spikeosc.robots.fingerprint import fingerprint
     from spikeosc.robots.profile import robot_profile
 
     out = Path(out)
     profile = profile or robot_profile(robot)
-    if controller_file is not None:
-        compiled = load_compiled(controller_file)
-        compiled.check_model(fingerprint(robot))
-        source = str(controller_file)
-    else:
-        t0 = time.perf_counter()
-        compiled = compile_for(robot, opts, seed, profile=profile)
-        log(f"built the controller ({opts.neurons} {opts.neuron} neurons per pool) in {time.perf_counter() - t0:.1f} s")
-        compiled.save(out / "controller.npz")
-        source = str(out / "controller.npz")
+    src = controller_for(robot, opts, seed, file=controller_file, save_to=out / "controller.npz", profile=profile)
+    compiled, source = src.compiled, str(src.path)
+    if src.built:
+        log(f"built the controller ({opts.neurons} {opts.neuron} neurons per pool) in {src.build_s:.1f} s")
     ctrl = make_runtime(compiled, opts, seed, record=True, control_period=plant_cfg.control_period)
     seg = reach_cfg.reach_time + reach_cfg.hold_time
     r = 1 if reach_cfg.n_reaches > 1 else 0
@@ -203,11 +327,6 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
                                   "usb_period": ctrl.usb_period, "decode": ctrl.decode_mode},
                       "compiled_settings": getattr(compiled, "settings", {})},
     )
-    result.metrics["neurons_per_pool"] = int(ctrl.pool_sizes[0])
-    result.metrics["total_neurons"] = int(ctrl.n_neurons)
-    result.metrics["pools"] = int(ctrl.n_pools)
-    result.metrics["layers"] = int(getattr(ctrl, "n_layers", 1))
-    result.metrics["mean_rate_hz"] = float(ctrl.mean_rate()[0])
     written = write_reach_outputs(result, out, f"{robot.name}: neural controller ({ctrl.n_neurons} neurons), seed {seed}")
     times, neurons = rec.arrays()
     window = (k0 * plant_cfg.control_period, k1 * plant_cfg.control_period)

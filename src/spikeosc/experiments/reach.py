@@ -15,7 +15,7 @@ from spikeosc.control.osc import AnalyticalController, Gains, TaskDamping, TaskP
 from spikeosc.control.trajectory import ReachConfig, ReachTrajectory, make_reach_trajectory
 from spikeosc.experiments import figures
 from spikeosc.experiments.io import write_json, write_npz
-from spikeosc.experiments.metrics import reach_metrics
+from spikeosc.experiments.metrics import EpisodeParts, episode_metrics, reach_metrics
 from spikeosc.robots.model import RobotModel
 from spikeosc.sim.loop import Controller, run_loop
 from spikeosc.sim.plant import Plant, PlantConfig
@@ -88,23 +88,9 @@ def run_reach(
     log = run_loop(p, controller, pd, traj, traj.duration, q_start, reference=reference,
                    on_progress=on_progress, on_step=on_step, host=terms)
     wall = time.perf_counter() - t0
-    m = reach_metrics(log, traj)
-    m["force_clip_fraction"] = pd.clip_fraction
-    m["force_clip_fraction_per_axis"] = pd.clipped_components / max(pd.steps, 1)
-    steps = max(len(log["t"]), 1)
-    m["sensor_fault_fraction"] = float(log["sensor_faults"][0]) / steps
-    m["sensor_fault_reading_fraction"] = float(log["sensor_fault_readings"][0]) / (steps * robot.n)
-    m["diverged"] = "stop_reason" in log
-    m["diverged_at_s"] = float(log["stopped_at_s"]) if m["diverged"] else None
-    m["diverged_reason"] = str(log["stop_reason"]) if m["diverged"] else None
-    if hasattr(controller, "input_saturation_fraction"):
-        m["input_saturation_fraction"] = float(controller.input_saturation_fraction)
-    m["real_time_factor"] = traj.duration / wall
-    m["controller_real_time_factor"] = traj.duration / max(float(log["controller_time_s"]), 1e-12)
-    m["wall_time_s"] = wall
-    m["sim_time_s"] = traj.duration
-    m["seed"] = seed
-    m["controller"] = controller_name
+    m = episode_metrics(log, reach_metrics(log, traj),
+                        EpisodeParts(controller=controller, pd=pd, name=controller_name, seed=seed,
+                                     sim_time_s=traj.duration, wall_s=wall, n_joints=robot.n))
     params = {
         "robot": robot.name,
         "model_path": str(robot.path) if robot.path else None,

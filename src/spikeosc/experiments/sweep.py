@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -33,7 +33,8 @@ from spikeosc.control.osc import AnalyticalController, Gains
 from spikeosc.control.trajectory import ReachConfig
 import spikeosc
 from spikeosc.experiments.io import OutputError, first_difference, read_json, settings_hash, write_json, write_npz
-from spikeosc.experiments.neural import NeuralOptions, compile_for, make_runtime
+from spikeosc.experiments.neural import (NeuralOptions, build_settings, cached_controller_path,
+                                        controller_for, make_runtime)
 from spikeosc.experiments.reach import run_reach
 from spikeosc.robots.model import RobotModel
 from spikeosc.sim.plant import PlantConfig
@@ -90,16 +91,14 @@ def robot_fingerprint(robot: RobotModel) -> dict:
 
 
 def controller_settings(robot: RobotModel, opts: NeuralOptions, n: int, seed: int) -> dict:
-    """Every setting that changes a compiled controller's arrays (what compile_for uses)."""
-    return {"spikeosc": spikeosc.__version__, "robot": robot_fingerprint(robot), "neurons": int(n),
-            "neuron": opts.neuron, "encoders": opts.encoders, "tuning": opts.tuning,
-            "noise_t_avg": opts.noise_t_avg, "seed": int(seed)}
+    """Every setting that changes a compiled controller's arrays (experiments.neural.build_settings)."""
+    return build_settings(robot, replace(opts, neurons=int(n)), seed)
 
 
 def controller_path(out: Path, robot: RobotModel, opts: NeuralOptions, n: int, seed: int) -> Path:
-    """Where the sweep caches (and looks for) the controller of n neurons per pool and seed."""
-    h = settings_hash(controller_settings(robot, opts, n, seed), 8)
-    return Path(out) / "controllers" / f"{n}-seed{seed}-{h}.npz"
+    """Where the sweep caches (and looks for) the controller of n neurons per pool and seed:
+    controller_for's cache in DIR/controllers."""
+    return cached_controller_path(Path(out) / "controllers", robot, replace(opts, neurons=int(n)), seed)
 
 
 def run_settings(robot: RobotModel, kind: str, n: int | None, seed: int, reaches: int, opts: NeuralOptions,
@@ -137,22 +136,15 @@ def _compute_run(robot, kind, n, seed, plan, opts, plant_cfg, settings: dict, cp
         result = run_reach(robot, AnalyticalController(robot), "analytical", seed, reach=reach_cfg,
                            gains=Gains(), plant=plant_cfg, on_progress=on_progress)
     else:
-        from spikeosc.nef.validate import load_validated
-
         o = NeuralOptions(**{**opts.to_dict(), "neurons": n})
-        compiled = load_validated(cpath) if cpath is not None and cpath.exists() else None
-        if compiled is None:
-            compiled = compile_for(robot, o, seed)
-            if save_controller and cpath is not None:
-                cpath.parent.mkdir(parents=True, exist_ok=True)
-                compiled.save(cpath)
-            else:
-                built = compiled
-        ctrl = make_runtime(compiled, o, seed)
+        src = controller_for(robot, o, seed, cache_dir=None if cpath is None else cpath.parent,
+                             save=save_controller)
+        if src.built and not save_controller:
+            built = src.compiled
+        ctrl = make_runtime(src.compiled, o, seed)
         result = run_reach(robot, ctrl, "neural", seed, reach=reach_cfg, gains=Gains(), plant=plant_cfg,
                            reference=AnalyticalController(robot), on_progress=on_progress,
                            extra_params={"neural": o.to_dict()})
-        result.metrics["neurons_per_pool"] = n
     key = run_key(kind, n, seed)
     log = result.log
     k_end = int(round(EXCERPT_REACHES * result.traj.segment_time / plant_cfg.control_period))
