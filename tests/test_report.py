@@ -16,7 +16,7 @@ import pytest
 
 from spikeosc.cli import main
 from spikeosc.experiments.report import PAPER_CLAIMS, STAGES, ReproduceConfig, reproduce
-from spikeosc.experiments.report_html import fmt, render
+from spikeosc.experiments.report.html import fmt, render
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER = REPO.parent / "shared" / "reference" / "menon-task-space-spiking-control.txt"

@@ -51,7 +51,7 @@ def reproduce(
     """Reproduce the paper: Table I, Fig. 3, Fig. 4A-C, Fig. 1B, drawing, speed; one HTML page."""
     from spikeosc.experiments.io import OutputError, ensure_writable_dir, output_lock
     from spikeosc.experiments.report import ReportError, ReproduceConfig, load_report
-    from spikeosc.experiments.report_html import write_html
+    from spikeosc.experiments.report.html import write_html
 
     if render_only:
         if quick:
@@ -109,7 +109,7 @@ def summary_table(report: dict):
     """The page's paper-vs-ours rows as a terminal table, so the first command shows results."""
     from rich.table import Table
 
-    from spikeosc.experiments.report_html import fmt
+    from spikeosc.experiments.report.html import fmt
 
     table = Table(title="spikeosc reproduces Menon et al. (2014): the paper's numbers beside ours")
     for col in ("result", "paper", "where", "ours"):

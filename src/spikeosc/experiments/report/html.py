@@ -7,7 +7,6 @@ browser test reads back."""
 from __future__ import annotations
 
 import html
-import json
 import math
 import os
 from pathlib import Path
