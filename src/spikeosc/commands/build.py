@@ -117,21 +117,18 @@ def build(
     if neurons is None:
         neurons = prof.neurons
         check_build_memory(neurons, n_mesh, max_dim, encoders)
-    from spikeosc.experiments.neural import BuildExtras, NeuralOptions, compile_for
+    from spikeosc.experiments.neural import BuildExtras, NeuralOptions, controller_for
 
     opts = NeuralOptions(neurons=neurons, neuron=neuron, encoders=encoders, tuning=tuning, input_mode=input_mode,
                          noise_t_avg=noise_t_avg)
     extras = BuildExtras(n_mesh=n_mesh, reg=reg, neuron_config=None if tau_ref is None else {"tau_ref": tau_ref})
-    with progress_bar("compiling pools", len(prof.domain_lo), enabled=not quiet) as update:
-        try:
-            ctrl = compile_for(rm, opts, seed, profile=prof, progress=update, gravity=gravity, pattern=layering,
-                               extras=extras)
-        except (FactorizationError, ValueError) as exc:
+    with progress_bar("compiling pools", 1, enabled=not quiet) as update:  # the build says the pool count
+        try:  # validated before it is written: never a file the loader would reject
+            src = controller_for(rm, opts, seed, save_to=out, profile=prof, progress=update, gravity=gravity,
+                                 pattern=layering, extras=extras)
+        except (FactorizationError, ValueError, OSError) as exc:
             raise UserError(str(exc)) from None
-    from spikeosc.nef.validate import validate_controller
-
-    validate_controller(ctrl, str(out))  # never write what the loader would reject
-    path = ctrl.save(out)
+    ctrl, path = src.compiled, src.path
     if not quiet:
         _console().print(summary_table(ctrl))
     t_tune = sum(p.info.get("time_tuning_s", 0.0) for p in ctrl.pools)

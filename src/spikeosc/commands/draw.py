@@ -92,13 +92,13 @@ def draw(
     except (DrawingError, ValueError) as exc:
         raise UserError(str(exc)) from None
     if controller == "neural" and controller_file is not None:  # a bad file costs nothing yet
-        from spikeosc.experiments.neural import load_compiled
+        from spikeosc.experiments.draw import DRAW_ROBOT
+        from spikeosc.experiments.neural import controller_file_for
         from spikeosc.nef.compiled import CompiledFileError
-        from spikeosc.robots.fingerprint import fingerprint
         from spikeosc.robots.model import RobotModel
 
         try:
-            load_compiled(controller_file).check_model(fingerprint(RobotModel.builtin("neurobot")))
+            controller_file_for(controller_file, RobotModel.builtin(DRAW_ROBOT))
         except CompiledFileError as exc:
             raise UserError(str(exc)) from None
     try:

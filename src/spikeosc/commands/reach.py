@@ -90,12 +90,11 @@ def reach(
     prof = profile_for(rm, home=home, domain_deg=domain_deg, kp=kp, kv=kv, force_limit=force_limit,
                        max_dim=max_dim, control_period=control_period)
     if controller_file is not None:  # before any work: a file for another robot is refused
-        from spikeosc.experiments.neural import load_compiled
+        from spikeosc.experiments.neural import controller_file_for
         from spikeosc.nef.compiled import CompiledFileError
-        from spikeosc.robots.fingerprint import fingerprint
 
         try:
-            load_compiled(controller_file).check_model(fingerprint(rm))
+            controller_file_for(controller_file, rm)
         except CompiledFileError as exc:
             raise UserError(str(exc)) from None
     try:

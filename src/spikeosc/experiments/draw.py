@@ -47,6 +47,9 @@ CONTACT_THRESHOLD_N = 1e-3
 MAX_JOINT_SPEED = 10.0  # rad/s
 MAX_EE_SPEED = 2.0  # m/s
 MAX_TORQUE_SATURATION = 0.01  # fraction of steps with a command at the torque limit
+# The robot that draws: the paper's drawing task (IV.A) is Neurobot's, and the scene
+# (robots/drawing_scene.py) mounts the pen and the shaken surface on its MJCF.
+DRAW_ROBOT = "neurobot"
 
 
 @dataclass(frozen=True)
@@ -359,7 +362,7 @@ def draw_experiment(cfg: DrawConfig, controller_name: str, seed: int, out: Path,
         if p.exists():
             p.unlink()
             log(f"removed {p.name} of an earlier run in {out}")
-    rm = RobotModel.builtin("neurobot")  # 2
+    rm = RobotModel.builtin(DRAW_ROBOT)  # 2
     extra: dict = {}
     reference = None
     if controller_name == "analytical":
@@ -378,7 +381,7 @@ def draw_experiment(cfg: DrawConfig, controller_name: str, seed: int, out: Path,
     result = run_draw(ctrl, controller_name, seed, out, cfg, plant_cfg, reference=reference,  # 3
                       on_progress=on_progress, extra_params=extra)
     m = result.metrics
-    written = write_draw_outputs(result, out, f"neurobot draws a {m['shape']} under {m['perturbation']}: "
+    written = write_draw_outputs(result, out, f"{DRAW_ROBOT} draws a {m['shape']} under {m['perturbation']}: "
                                               f"{controller_name} controller, seed {seed}")
     return result, written
 

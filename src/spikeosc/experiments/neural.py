@@ -172,19 +172,15 @@ def controller_for(robot: RobotModel, opts: NeuralOptions, seed: int, *, file: s
     """The compiled controller for these options: a given file, the cached build, or a new build
     (see the module docstring). Raises CompiledFileError for a file that is invalid or for another
     model, ValueError for a cached file that records other options."""
-    from spikeosc.nef.validate import load_validated, validate_controller
-    from spikeosc.robots.fingerprint import fingerprint
+    from spikeosc.nef.validate import validate_controller
 
     if file is not None:
-        compiled = load_validated(file)
-        compiled.check_model(fingerprint(robot))
-        return ControllerSource(compiled, Path(file), built=False)
+        return ControllerSource(controller_file_for(file, robot), Path(file), built=False)
     target = None if save_to is None else Path(save_to)
     if cache_dir is not None:
         target = cached_controller_path(cache_dir, robot, opts, seed, profile, gravity, pattern, extras)
         if target.is_file():
-            compiled = load_validated(target)
-            compiled.check_model(fingerprint(robot))
+            compiled = controller_file_for(target, robot)
             want = {k: getattr(opts, k) for k in _CACHE_CHECKED}
             have = {k: compiled.settings.get(k) for k in _CACHE_CHECKED}
             if have != want:
@@ -199,6 +195,17 @@ def controller_for(robot: RobotModel, opts: NeuralOptions, seed: int, *, file: s
         target.parent.mkdir(parents=True, exist_ok=True)
         compiled.save(target)
     return ControllerSource(compiled, target, built=True, build_s=build_s)
+
+
+def controller_file_for(path: str | Path, robot: RobotModel):
+    """The compiled controller in `path`, validated and checked to be compiled for `robot` (its
+    model fingerprint); raises CompiledFileError naming what is wrong. Commands call it before any
+    work, so that a bad --controller-file costs nothing."""
+    from spikeosc.robots.fingerprint import fingerprint
+
+    compiled = load_compiled(path)
+    compiled.check_model(fingerprint(robot))
+    return compiled
 
 
 def load_compiled(path: str | Path):

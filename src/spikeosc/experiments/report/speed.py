@@ -60,7 +60,8 @@ def speed(run: Run) -> dict:
     ]
     bench_error = None
     if cfg.bench_sections:
-        try:
+        try:  # bench_network, bench_loop, bench_build, bench_scaling, machine: the one line that names
+            # where the benchmark lives (commands/bench.py until it moves to spikeosc.experiments.speed)
             from spikeosc.commands import bench as bench_mod
         except ImportError as exc:
             bench_error = f"the speed benchmark is not importable here: {exc}"
