@@ -122,7 +122,8 @@ def build(
     opts = NeuralOptions(neurons=neurons, neuron=neuron, encoders=encoders, tuning=tuning, input_mode=input_mode,
                          noise_t_avg=noise_t_avg)
     extras = BuildExtras(n_mesh=n_mesh, reg=reg, neuron_config=None if tau_ref is None else {"tau_ref": tau_ref})
-    with progress_bar("compiling pools", 1, enabled=not quiet) as update:  # the build says the pool count
+    # lazy: the bar starts when the pools do, after a factorization whose error is one line
+    with progress_bar("compiling pools", 1, enabled=not quiet, lazy=True) as update:
         try:  # validated before it is written: never a file the loader would reject
             src = controller_for(rm, opts, seed, save_to=out, profile=prof, progress=update, gravity=gravity,
                                  pattern=layering, extras=extras)

@@ -19,21 +19,31 @@ stderr = Console(stderr=True)
 
 
 @contextmanager
-def progress_bar(description: str, total: int, enabled: bool = True) -> Iterator:
-    """A Rich progress bar on stderr; yields update(done, total)."""
+def progress_bar(description: str, total: int, enabled: bool = True, lazy: bool = False) -> Iterator:
+    """A Rich progress bar on stderr; yields update(done, total). lazy=True starts the bar at the
+    first update: work before it (a factorization that may fail) leaves stderr untouched, so its
+    error stays the one line the user sees."""
     if not enabled:
         yield lambda done, total: None
         return
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=stderr,
-        transient=True,
-    ) as prog:
-        task = prog.add_task(description, total=total)
-        yield lambda done, total_: prog.update(task, completed=done, total=total_)
+    prog = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeRemainingColumn(), console=stderr, transient=True)
+    task = None
+
+    def update(done, total_):
+        nonlocal task
+        if task is None:
+            prog.start()
+            task = prog.add_task(description, total=total_)
+        prog.update(task, completed=done, total=total_)
+
+    try:
+        if not lazy:
+            update(0, total)
+        yield update
+    finally:
+        if task is not None:
+            prog.stop()
 
 
 # ------------------------------------------------------------------ option checks (before any work)

@@ -116,7 +116,7 @@ def _draw(cfg, controller, seed, out, video, duration, neurons, controller_file,
     from spikeosc.nef.compiled import CompiledFileError
 
     steps = int(round(duration / pcfg.control_period))
-    with progress_bar(f"drawing ({controller})", steps) as update:
+    with progress_bar(f"drawing ({controller})", steps, lazy=True) as update:  # after the network's build
         try:
             opts = NeuralOptions(neurons=neurons, decode=decode, noise_t_avg=DRAW_NOISE_T_AVG)
             result, written = draw_experiment(cfg, controller, seed, out, pcfg, opts=opts,
