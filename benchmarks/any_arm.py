@@ -20,9 +20,8 @@ import numpy as np
 
 from spikeosc.control.osc import AnalyticalController
 from spikeosc.experiments.io import to_json
-from spikeosc.experiments.neural import NeuralOptions, compile_for, make_runtime
+from spikeosc.experiments.neural import NeuralOptions, controller_for, make_runtime
 from spikeosc.experiments.reach import run_reach
-from spikeosc.nef.compiled import CompiledController
 from spikeosc.robots.model import RobotModel
 from spikeosc.robots.profile import robot_profile
 
@@ -33,15 +32,10 @@ def run_arm(name: str, seeds: list[int], reaches: int, out: Path, neurons: int |
     prof = robot_profile(robot)
     neurons = neurons or prof.neurons
     opts = NeuralOptions(neurons=neurons, decode=prof.decode)
-    cf = out / (f"{name}_{neurons}.npz" if pattern == "force-last" else f"{name}_{neurons}_{pattern}.npz")
-    if cf.is_file():
-        comp = CompiledController.load(cf)
-        build_s = comp.build_time_s
-    else:
-        t0 = time.perf_counter()
-        comp = compile_for(robot, opts, 0, profile=prof, pattern=pattern)
-        build_s = time.perf_counter() - t0
-        comp.save(cf)
+    # experiments.neural.controller_for's cache in OUT (keyed by every build setting and the model)
+    src = controller_for(robot, opts, 0, cache_dir=out, profile=prof, pattern=pattern)
+    comp = src.compiled
+    build_s = src.build_s if src.built else comp.build_time_s
     row = {"arm": name, "pattern": pattern, "pools": len(comp.pools), "neurons": comp.n_neurons,
            "max_pool_dim": max(len(p.domain) for p in comp.pools), "build_s": build_s,
            "decode": prof.decode, "gains": prof.gains.to_dict(), "runs": []}

@@ -45,28 +45,20 @@ def franky_sim_start() -> np.ndarray:
 
 
 def network(spec: str, q_start: np.ndarray, nets: Path, seed: int):
-    """(compiled, build_s) for 'neuron:neurons[:tuning]', cached in nets."""
-    from spikeosc.experiments.neural import NeuralOptions, compile_for
-    from spikeosc.nef.compiled import CompiledController
+    """(compiled, build_s, path) for 'neuron:neurons[:tuning]', in experiments.neural.controller_for's
+    cache in nets (keyed by every build setting and the model)."""
+    from spikeosc.experiments.neural import NeuralOptions, controller_for
     from spikeosc.robots.model import RobotModel
     from spikeosc.robots.profile import robot_profile
 
     parts = spec.split(":")
     neuron, neurons = parts[0], int(parts[1])
     tuning = parts[2] if len(parts) > 2 else DEFAULT_TUNING
-    path = nets / f"fr3_{neuron}{neurons}_{tuning}_nogravity_seed{seed}.npz"
-    if path.is_file():
-        c = CompiledController.load(path)
-        return c, c.build_time_s, path
     robot = RobotModel.builtin("fr3")
     prof = robot_profile(robot, home=q_start)
-    t0 = time.perf_counter()
-    c = compile_for(robot, NeuralOptions(neurons=neurons, neuron=neuron, tuning=tuning), seed, profile=prof,
-                    gravity=False)
-    build_s = time.perf_counter() - t0
-    c.build_time_s = build_s
-    c.save(path)
-    return c, build_s, path
+    src = controller_for(robot, NeuralOptions(neurons=neurons, neuron=neuron, tuning=tuning), seed,
+                         cache_dir=nets, profile=prof, gravity=False)
+    return src.compiled, (src.build_s if src.built else src.compiled.build_time_s), src.path
 
 
 def time_network(compiled, q_start: np.ndarray, calls: int = 3000) -> dict:
