@@ -13,11 +13,7 @@ from rich.table import Table
 
 from spikeosc.cli import app
 from spikeosc.experiments import speed
-# the experiments' public names, for callers that still import them from here (the report's
-# speed stage until it imports spikeosc.experiments.speed)
-from spikeosc.experiments.speed import (BRIAN2_MODES, BRIAN2_VENV, SECTIONS, bench_build,  # noqa: F401
-                                        bench_loop, bench_network, bench_scaling, machine,
-                                        setup_brian2, synthetic)
+from spikeosc.experiments.speed import BRIAN2_MODES, BRIAN2_VENV, SECTIONS, setup_brian2
 
 
 def _tables(res) -> list[Table]:

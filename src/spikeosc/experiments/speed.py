@@ -269,20 +269,15 @@ def bench_network(quick, log, brian2_modes):
 
 
 # ------------------------------------------------------------------ 2 + 4. closed loop, B robots
-def _neurobot_compiled(neuron, cache, log):
-    from spikeosc.nef.compiled import CompiledController
+def _neurobot_compiled(robot, neuron, cache, log):
+    """The paper's Neurobot network (256 neurons per pool, seed 0) from the one controller cache
+    (`experiments.neural.controller_for`), built once per settings."""
+    from spikeosc.experiments.neural import NeuralOptions, controller_for
 
-    path = cache / f"neurobot_{neuron}_256.npz"
-    if path.exists():
-        return CompiledController.load(path), None
-    from spikeosc.nef.compile import build_neurobot
-
-    t0 = time.perf_counter()
-    c = build_neurobot(neurons=256, neuron=neuron, seed=0)
-    wall = time.perf_counter() - t0
-    c.save(path)
-    log(f"  built neurobot {neuron} in {wall:.1f} s")
-    return c, wall
+    src = controller_for(robot, NeuralOptions(neuron=neuron), 0, cache_dir=cache)
+    if src.built:
+        log(f"  built neurobot {neuron} in {src.build_s:.1f} s")
+    return src.compiled
 
 
 def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parallel=False):
@@ -322,7 +317,7 @@ def bench_loop(quick, log, cache):
     robot = RobotModel.builtin("neurobot")
     R = 3 if quick else 5
     rows = []
-    comp = {n: _neurobot_compiled(n, cache, log)[0] for n in ("lif", "qif")}
+    comp = {n: _neurobot_compiled(robot, n, cache, log) for n in ("lif", "qif")}
     # the reference Python loop, for the speedup
     x0 = robot.fk(np.zeros(3))
     t0 = time.perf_counter()
@@ -449,22 +444,40 @@ def peer_failures(res: dict, brian2_modes: list[str]) -> list[str]:
     return bad
 
 
-def run_sections(sections, quick: bool, log, brian2_modes, out: Path) -> dict:
-    """Run `sections` (of SECTIONS) in order; the result `spikeosc bench` writes to bench.json."""
+def run_sections(sections, quick: bool, log, brian2_modes, out: Path, *, keep_going: bool = False,
+                 on_section=None) -> dict:
+    """Run `sections` (of SECTIONS) in order; the result `spikeosc bench` writes to bench.json.
+
+    keep_going: a section that raises is recorded in res["errors"] and the others still run (the
+    report keeps the numbers it got); otherwise the exception propagates.
+    on_section(i, n, name): called before section i of n and once more with i = n at the end.
+    """
+    unknown = [s for s in sections if s not in SECTIONS]
+    if unknown:
+        raise ValueError(f"unknown bench section {unknown[0]!r}; expected one of {', '.join(SECTIONS)}")
+    run = {"network": lambda: bench_network(quick, log, brian2_modes),
+           "loop": lambda: bench_loop(quick, log, out),
+           "build": lambda: bench_build(quick, log),
+           "scaling": lambda: bench_scaling(quick, log, out)}
     res = {"machine": machine(), "load_avg_start": os.getloadavg(), "quick": quick}
+    errors = {}
     t0 = time.perf_counter()
-    for s in sections:
+    for i, s in enumerate(sections):
+        if on_section:
+            on_section(i, len(sections), s)
         log(f"[bold]{s}[/bold] ...")
-        if s == "network":
-            res[s] = bench_network(quick, log, brian2_modes)
-        elif s == "loop":
-            res[s] = bench_loop(quick, log, out)
-        elif s == "build":
-            res[s] = bench_build(quick, log)
-        elif s == "scaling":
-            res[s] = bench_scaling(quick, log, out)
-        else:
-            raise ValueError(f"unknown bench section {s!r}; expected one of {', '.join(SECTIONS)}")
+        try:
+            res[s] = run[s]()
+        except Exception as exc:
+            if not keep_going:
+                raise
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            errors[s] = f"{type(exc).__name__}: {first}"[:300]
+            log(f"  bench {s} failed: {errors[s]}")
+    if on_section:
+        on_section(len(sections), len(sections), "done")
+    if errors:
+        res["errors"] = errors
     res["wall_s"] = time.perf_counter() - t0
     res["load_avg_end"] = os.getloadavg()
     failures = peer_failures(res, brian2_modes)

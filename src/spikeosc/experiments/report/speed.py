@@ -3,9 +3,9 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
+from spikeosc.experiments import speed
 from spikeosc.experiments.io import write_json
 from spikeosc.experiments.report.common import REPO_ROOT, Run, cmp, fig, load_avg, shell_path, table
 
@@ -60,29 +60,23 @@ def speed(run: Run) -> dict:
     ]
     bench_error = None
     if cfg.bench_sections:
-        try:  # bench_network, bench_loop, bench_build, bench_scaling, machine: the one line that names
-            # where the benchmark lives (commands/bench.py until it moves to spikeosc.experiments.speed)
-            from spikeosc.commands import bench as bench_mod
-        except ImportError as exc:
-            bench_error = f"the speed benchmark is not importable here: {exc}"
-        else:
-            try:
-                out.mkdir(parents=True, exist_ok=True)
-                res = run_bench(run, bench_mod, out)
-                results["bench"] = res
-                tables += bench_tables(res)
-                if (out / "scaling.png").exists() and "scaling" in res:
-                    figures.append(fig(out / "scaling.png", run.out,
-                                        "Network cost per 1 ms step: left, vs neurons per pool (5 pools, one "
-                                        "robot); right, vs robots B stepped at once (5 x 256 LIF each); the "
-                                        "dotted line is real time on one core."))
-                comparisons += bench_comparisons(res)
-                if res.get("errors"):
-                    bench_error = "benchmark sections that failed: " + "; ".join(
-                        f"{k}: {v}" for k, v in res["errors"].items())
-            except Exception as exc:  # the benchmark is someone else's moving target
-                first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-                bench_error = f"the speed benchmark failed: {type(exc).__name__}: {first}"[:400]
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            res = run_bench(run, out)
+            results["bench"] = res
+            tables += bench_tables(res)
+            if (out / "scaling.png").exists() and "scaling" in res:
+                figures.append(fig(out / "scaling.png", run.out,
+                                    "Network cost per 1 ms step: left, vs neurons per pool (5 pools, one "
+                                    "robot); right, vs robots B stepped at once (5 x 256 LIF each); the "
+                                    "dotted line is real time on one core."))
+            comparisons += bench_comparisons(res)
+            if res.get("errors"):
+                bench_error = "benchmark sections that failed: " + "; ".join(
+                    f"{k}: {v}" for k, v in res["errors"].items())
+        except Exception as exc:  # the benchmark is someone else's moving target
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+            bench_error = f"the speed benchmark failed: {type(exc).__name__}: {first}"[:400]
     if bench_error:
         results["bench_error"] = bench_error
     comparisons.append(power_row(run))
@@ -110,33 +104,13 @@ def brian2_arg(run: Run) -> str:
 
 
 
-def run_bench(run: Run, bench_mod, out: Path) -> dict:
-    log = run.p.log
-    res = {"machine": bench_mod.machine(), "load_avg_start": load_avg(), "quick": run.cfg.bench_quick}
-    t0 = time.perf_counter()
+def run_bench(run: Run, out: Path) -> dict:
+    """The bench sections of the report's configuration (`experiments.speed.run_sections`), one
+    section's failure keeping the others' numbers; written to out/bench.json."""
     secs = run.cfg.bench_sections
-    errors = {}
-    for i, s in enumerate(secs):
-        run.p.step(f"bench: {s}", i, len(secs))
-        try:  # one section's failure keeps the others' numbers
-            if s == "network":
-                res[s] = bench_mod.bench_network(run.cfg.bench_quick, log,
-                                                 [m for m in brian2_arg(run).split(",") if m])
-            elif s == "loop":
-                res[s] = bench_mod.bench_loop(run.cfg.bench_quick, log, out)
-            elif s == "build":
-                res[s] = bench_mod.bench_build(run.cfg.bench_quick, log)
-            elif s == "scaling":
-                res[s] = bench_mod.bench_scaling(run.cfg.bench_quick, log, out)
-        except Exception as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-            errors[s] = f"{type(exc).__name__}: {first}"[:300]
-            log(f"  bench {s} failed: {errors[s]}")
-        run.p.step(f"bench: {s}", i + 1, len(secs))
-    if errors:
-        res["errors"] = errors
-    res["wall_s"] = time.perf_counter() - t0
-    res["load_avg_end"] = load_avg()
+    res = speed.run_sections(secs, run.cfg.bench_quick, run.p.log,
+                             [m for m in brian2_arg(run).split(",") if m], out, keep_going=True,
+                             on_section=lambda i, n, s: run.p.step(f"bench: {s}", i, n))
     write_json(out / "bench.json", res)
     return res
 
