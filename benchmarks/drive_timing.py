@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spikeosc.links.session import DEFAULT_NEURON, DEFAULT_NEURONS, DEFAULT_TUNING, DriveOptions, run_session
+from spikeosc.experiments.drive import DEFAULT_NEURON, DEFAULT_NEURONS, DEFAULT_TUNING, DriveOptions, run_session
 
 
 def load() -> str:

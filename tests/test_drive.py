@@ -23,7 +23,7 @@ import pytest
 from spikeosc.control.osc import AnalyticalController
 from spikeosc.links.drive import DriveConfig, HostModel, drive, limit_torque, posture_torque
 from spikeosc.links.plant import PlantLink
-from spikeosc.links.session import DriveOptions, run_session
+from spikeosc.experiments.drive import DriveOptions, run_session
 from spikeosc.robots.model import RobotModel
 
 RUN_TIMEOUT = 90  # s, per franka-sim subprocess (server start ~1-2 s, a run 2-6 s)
@@ -175,7 +175,7 @@ def test_plant_fr3_neural_without_gravity_gets_the_model_gravity_added(tmp_path)
     """A gravity-free FR3 network on the plant (which does not compensate gravity): the driver
     adds the host model's G after the limiter, nothing is subtracted, torques stay in the limits
     and the run ends cleanly."""
-    from spikeosc.links.session import SessionError
+    from spikeosc.experiments.drive import SessionError
 
     f = _small_fr3_network(tmp_path / "fr3_lif16.npz")
     opts = DriveOptions(link="plant", robot="fr3", controller="neural", controller_file=f, **SHORT)
@@ -323,7 +323,7 @@ def test_franka_sim_neural_builds_a_gravity_free_network_and_reuses_it(tmp_path)
     assert m["controller"]["built"] is True and m["controller"]["gravity"] is False
     assert m["gravity"]["model_gravity_subtracted"] is False and m["gravity"]["model_gravity_added"] is False
     assert np.all(np.asarray(m["max_abs_torque_nm"]) <= np.array([87.0] * 4 + [12.0] * 3) + 1e-9)
-    cached = list(tmp_path.glob("controller_fr3_lif16_analytic_nogravity_seed0.npz"))
+    cached = list(tmp_path.glob("16-seed0-*.npz"))  # controller_for's cache name
     assert len(cached) == 1
     p = _drive_sim(tmp_path, *small)
     assert p.returncode == 0, p.stderr[-2000:]
@@ -338,11 +338,11 @@ def test_franka_sim_neural_builds_a_gravity_free_network_and_reuses_it(tmp_path)
 
 def test_cli_neural_build_defaults_are_the_sessions():
     """`spikeosc drive`'s --neuron/--neurons/--tuning defaults are the measured choice in
-    spikeosc.links.session (docs/drive.md: LIF, 64 per pool, measured tuning)."""
+    spikeosc.experiments.drive (docs/drive.md: LIF, 64 per pool, measured tuning)."""
     import inspect
 
     from spikeosc.commands.drive import drive as cmd
-    from spikeosc.links import session
+    from spikeosc.experiments import drive as session
 
     params = inspect.signature(cmd).parameters
     assert params["neuron"].default.default == DriveOptions.neuron == session.DEFAULT_NEURON == "lif"
@@ -354,7 +354,7 @@ def test_build_no_gravity_records_the_flag(tmp_path):
     """`spikeosc build --no-gravity` compiles J^T f alone and says so in the file, which is how
     `spikeosc drive` knows not to subtract the model's gravity from the network's torque."""
     from spikeosc.cli import main
-    from spikeosc.links.session import compiled_gravity
+    from spikeosc.experiments.drive import compiled_gravity
     from spikeosc.nef.compiled import CompiledController
 
     out = tmp_path / "nb.npz"

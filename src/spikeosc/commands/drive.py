@@ -81,7 +81,7 @@ def drive(
     finishes the motion through the robot's protocol, is recorded as `stopped_by` in
     metrics.json, and exits non-zero (130 for Ctrl-C) with a one-line reason."""
     from spikeosc.links.base import LinkError
-    from spikeosc.links.session import DriveOptions, SessionError, run_session
+    from spikeosc.experiments.drive import DriveOptions, SessionError, run_session
 
     opts = DriveOptions(link=link, host=host, controller=controller, controller_file=controller_file, task=task,
                         reaches=reaches, seed=seed, robot=robot, reach_time=reach_time, hold_time=hold_time,

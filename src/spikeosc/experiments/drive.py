@@ -30,7 +30,8 @@ Neurobot keeps the reach experiment's goals (`make_reach_trajectory`) and its pr
 Neural controller: `--controller-file F` (refused before any link starts when it was built for
 another model, and before motion when the start posture is outside its domain), or else built
 here over the profile (gravity off for a link that compensates gravity itself) and cached in
---out as `controller_<robot>_<neuron><neurons>_<tuning>_<gravity|nogravity>_seed<S>.npz`.
+--out by `experiments.neural.controller_for` (its key holds the model, the options, the gravity
+flag and the profile's domain, so a start posture with another domain builds another network).
 """
 
 from __future__ import annotations
@@ -268,41 +269,23 @@ def domain_miss(compiled, q: np.ndarray) -> str | None:
             f"[{math.degrees(lo[j]):.1f}, {math.degrees(hi[j]):.1f}] deg")
 
 
-def cache_name(opts: DriveOptions, robot: RobotModel, gravity: bool) -> str:
-    return (f"controller_{robot.name}_{opts.neuron}{opts.neurons}_{opts.tuning}_"
-            f"{'gravity' if gravity else 'nogravity'}_seed{opts.seed}.npz")
-
-
 def neural_compiled(opts: DriveOptions, robot: RobotModel, profile, gravity: bool, out: Path,
                     say: Callable[[str], None]):
-    """A cached network in `out` that fits (model, gravity, force range, start in its domain),
-    else a new one built over the profile and saved there. Returns (compiled, info)."""
-    from spikeosc.experiments.neural import NeuralOptions, compile_for, load_compiled
-    from spikeosc.robots.fingerprint import fingerprint
+    """The network for this session from the one controller cache (`controller_for`, in `out`):
+    reused when it was built for the same model, options, gravity and profile (its domain is
+    centred on the start posture), else built over the profile and saved. Returns (compiled, info)."""
+    from spikeosc.experiments.neural import NeuralOptions, controller_for
 
-    path = Path(out) / cache_name(opts, robot, gravity)
-    if path.is_file():
-        try:
-            c = load_compiled(path)
-            c.check_model(fingerprint(robot))
-            fits = (compiled_gravity(c) == gravity
-                    and abs(float(c.settings.get("force_range", -1)) - profile.gains.force_limit) < 1e-9
-                    and domain_miss(c, np.asarray(profile.home)) is None)
-        except Exception:
-            fits = False
-        if fits:
-            say(f"using the cached controller {path}")
-            return c, {"file": str(path), "built": False}
-        say(f"the cached controller {path} does not fit this start posture or model: rebuilding")
-    say(f"building the {robot.name} network ({opts.neurons} {opts.neuron} neurons per pool, {opts.tuning} "
+    nopts = NeuralOptions(neurons=opts.neurons, neuron=opts.neuron, tuning=opts.tuning)
+    say(f"the {robot.name} network ({opts.neurons} {opts.neuron} neurons per pool, {opts.tuning} "
         f"tuning, gravity {'on' if gravity else 'off'})")
-    t0 = time.perf_counter()
-    c = compile_for(robot, NeuralOptions(neurons=opts.neurons, neuron=opts.neuron, tuning=opts.tuning),
-                    opts.seed, profile=profile, gravity=gravity)
-    build_s = time.perf_counter() - t0
-    c.save(path)
-    say(f"built {len(c.pools)} pools ({c.n_neurons} neurons) in {build_s:.1f} s, saved as {path}")
-    return c, {"file": str(path), "built": True, "build_s": build_s}
+    src = controller_for(robot, nopts, opts.seed, cache_dir=out, profile=profile, gravity=gravity)
+    c = src.compiled
+    if src.built:
+        say(f"built {len(c.pools)} pools ({c.n_neurons} neurons) in {src.build_s:.1f} s, saved as {src.path}")
+        return c, {"file": str(src.path), "built": True, "build_s": src.build_s}
+    say(f"using the cached controller {src.path}")
+    return c, {"file": str(src.path), "built": False}
 
 
 def warm_controller(controller, robot: RobotModel, q_home: np.ndarray, cycles: int) -> np.ndarray:
