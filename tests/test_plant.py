@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from spikeosc.sim.plant import Plant, PlantConfig, _motor_response
+from spikeosc.sim.plant import Plant, PlantConfig, motor_response as _motor_response
 
 LIM = np.deg2rad(30.0)
 

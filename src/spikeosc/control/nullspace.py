@@ -16,8 +16,10 @@ network's delay. The spiking network computes the position task's torques.
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
 
 
@@ -31,6 +33,37 @@ class PostureGains:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+@numba.njit(cache=True, nogil=True)
+def posture_torque(J, M, q, dq, q_rest, kp, kd, out):
+    """tau_null = N^T (kp (q_rest - q) - kd dq), N^T = I - J^T Jbar^T, Jbar = M^-1 J^T Lambda,
+    Lambda = (J M^-1 J^T)^-1, for one robot (J (3, n), M (n, n), the rest (n,)) into out.
+
+    The one implementation of the law: `PostureTask` (both engine backends) and the real-time
+    driver (`spikeosc.links.drive`) call it. Lambda^-1 gets 1e-9 on its diagonal, so an arm at a
+    singularity (a direction it cannot move along) gets a bounded projection."""
+    n = q.shape[0]
+    u = np.empty(n)
+    for j in range(n):
+        u[j] = kp[j] * (q_rest[j] - q[j]) - kd[j] * dq[j]
+    MiJt = np.linalg.solve(M, np.ascontiguousarray(J.T))  # (n, 3)
+    Lam_inv = J @ MiJt
+    for i in range(3):
+        Lam_inv[i, i] += 1e-9
+    # Jbar^T u = Lambda (M^-1 J^T)^T u = Lambda y, y = MiJt^T u
+    y = MiJt.T @ u
+    w = np.linalg.solve(Lam_inv, y)
+    for j in range(n):
+        s = 0.0
+        for i in range(3):
+            s += J[i, j] * w[i]
+        out[j] = u[j] - s
+
+
+# What the engine's compiled backend needs of a PostureTask (its gains as arrays); the backend
+# calls `posture_torque` with them at the measured state.
+PostureParams = namedtuple("PostureParams", ["kp", "kd", "rest"])
 
 
 class PostureTask:
@@ -47,16 +80,16 @@ class PostureTask:
             raise ValueError(f"posture gains need {n} values each")
 
     def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
-        q = np.atleast_2d(q)
-        qdot = np.atleast_2d(qdot)
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        qdot = np.atleast_2d(np.asarray(qdot, dtype=float))
         out = np.empty_like(q)
-        n = q.shape[1]
         for b in range(q.shape[0]):
             M = self.robot.mass_matrix(q[b])
             J = self.robot.jacobian(q[b])
-            Minv_Jt = np.linalg.solve(M, J.T)
-            Lam = np.linalg.pinv(J @ Minv_Jt)  # pinv: an arm that cannot move along every axis
-            Jbar = Minv_Jt @ Lam
-            tau0 = self.kp * (self.rest - q[b]) - self.kd * qdot[b]
-            out[b] = (np.eye(n) - J.T @ Jbar.T) @ tau0
+            posture_torque(J, M, np.ascontiguousarray(q[b]), np.ascontiguousarray(qdot[b]),
+                           self.rest, self.kp, self.kd, out[b])
         return out
+
+    def compiled_params(self) -> PostureParams:
+        """This term for the engine's compiled backend (`spikeosc.engine.compiled`)."""
+        return PostureParams(self.kp, self.kd, self.rest)

@@ -7,8 +7,10 @@ controller approximates the same map with spiking pools and has the same call sh
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import asdict, dataclass
 
+import numba
 import numpy as np
 
 from spikeosc.robots.model import RobotModel
@@ -63,6 +65,32 @@ class TaskPD:
         return self.clipped_steps / self.steps if self.steps else 0.0
 
 
+@numba.njit(cache=True, nogil=True)
+def analytical_torque(J, G, f, out):
+    """Gamma = J^T f + Gamma_g for one robot into out: `AnalyticalController`'s law, called by it
+    and by the engine's compiled backend."""
+    t = np.dot(np.ascontiguousarray(J.T), f)
+    for i in range(out.shape[0]):
+        out[i] = t[i] + G[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def damping_torque(J, qdot, kv, out):
+    """tau = -J^T kv J qdot for one robot into out: `TaskDamping`'s law."""
+    v = np.dot(J, qdot)
+    for i in range(3):
+        v[i] = kv[i] * v[i]
+    t = np.dot(np.ascontiguousarray(J.T), v)
+    for i in range(out.shape[0]):
+        out[i] = -t[i]
+
+
+# What the engine's compiled backend needs of TaskDamping and of AnalyticalController; it calls
+# `damping_torque` and `analytical_torque` with them at the measured state.
+DampingParams = namedtuple("DampingParams", ["kv"])
+AnalyticalParams = namedtuple("AnalyticalParams", ["gravity"])
+
+
 class TaskDamping:
     """The PD law's damping computed on the host: tau = -J(q)^T kv J(q) qdot.
 
@@ -84,9 +112,13 @@ class TaskDamping:
         qdot = np.atleast_2d(qdot)
         out = np.empty_like(q)
         for b in range(q.shape[0]):
-            J = self.robot.jacobian(q[b])
-            out[b] = -J.T @ (self.kv * (J @ qdot[b]))
+            damping_torque(self.robot.jacobian(q[b]), np.ascontiguousarray(qdot[b], dtype=float),
+                           self.kv, out[b])
         return out
+
+    def compiled_params(self) -> DampingParams:
+        """This term for the engine's compiled backend (`spikeosc.engine.compiled`)."""
+        return DampingParams(self.kv)
 
 
 class AnalyticalController:
@@ -98,16 +130,21 @@ class AnalyticalController:
         self.robot = robot
 
     def __call__(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
-        q = np.atleast_2d(q)
-        f = np.atleast_2d(f)
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        f = np.atleast_2d(np.asarray(f, dtype=float))
         out = np.empty_like(q)
         for b in range(q.shape[0]):
             _, J, G = self.robot.task_terms(q[b])
-            out[b] = J.T @ f[b] + G
+            analytical_torque(J, G, np.ascontiguousarray(f[b]), out[b])
         return out
 
     def reset(self) -> None:
         pass
+
+    def compiled_params(self) -> AnalyticalParams:
+        """This controller for the engine's compiled backend: the law needs only the host's J and
+        G at the measured state, which the backend computes."""
+        return AnalyticalParams(True)
 
 
 def task_inertia_range(robot: RobotModel, joint_limit: float, n: int = 2000, seed: int = 0) -> tuple[float, float]:

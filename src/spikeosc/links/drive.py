@@ -50,6 +50,7 @@ from typing import Callable
 import numba
 import numpy as np
 
+from spikeosc.control.nullspace import posture_torque
 from spikeosc.links.base import Link, LinkState, one_line
 from spikeosc.robots.model import RobotModel
 
@@ -128,30 +129,6 @@ def task_force(x, J, dq, x_des, v_des, kp, kv, force_limit, xdot, f):
             clipped += 1
         f[i] = fi
     return clipped
-
-
-@numba.njit(cache=True, nogil=True)
-def posture_torque(J, M, q, dq, q_rest, kp, kd, out):
-    """tau_null = N^T (kp (q_rest - q) - kd dq), N^T = I - J^T Jbar^T, Jbar = M^-1 J^T Lambda,
-    Lambda = (J M^-1 J^T)^-1: the dynamically consistent null-space filter (Khatib 1987), the
-    law of `spikeosc.control.nullspace.PostureTask`. It produces no end-effector acceleration,
-    so the posture PD moves only the arm's redundant directions. kp, kd: (n,) per joint."""
-    n = q.shape[0]
-    u = np.empty(n)
-    for j in range(n):
-        u[j] = kp[j] * (q_rest[j] - q[j]) - kd[j] * dq[j]
-    MiJt = np.linalg.solve(M, np.ascontiguousarray(J.T))  # (n, 3)
-    Lam_inv = J @ MiJt
-    for i in range(3):
-        Lam_inv[i, i] += 1e-9  # regularized at singularities
-    # Jbar^T u = Lambda (M^-1 J^T)^T u = Lambda y, y = MiJt^T u
-    y = MiJt.T @ u
-    w = np.linalg.solve(Lam_inv, y)
-    for j in range(n):
-        s = 0.0
-        for i in range(3):
-            s += J[i, j] * w[i]
-        out[j] = u[j] - s
 
 
 @numba.njit(cache=True, nogil=True)

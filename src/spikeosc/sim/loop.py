@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from spikeosc.control.osc import TaskPD
+from spikeosc.sim import physics
 from spikeosc.sim.plant import Plant
 
 
@@ -109,19 +110,11 @@ def run_loop(
     x = np.empty((B, 3))
     xdot = np.empty((B, 3))
     for k in range(steps):
-        bad = ~(np.isfinite(meas.q) & np.isfinite(meas.qdot))
-        run_of_faults = np.where(bad, run_of_faults + 1, 0)
-        if bad.any():
-            faults += bad.any(axis=1)
-            fault_readings += bad.sum(axis=1)
-            meas.q[bad] = last_q[bad]
-            meas.qdot[bad] = last_qdot[bad]
-            if run_of_faults.max() > MAX_FAULT_RUN:
-                b, i = np.unravel_index(int(np.argmax(run_of_faults)), run_of_faults.shape)
-                stop = (k, f"q{i} of robot {b} unreadable for {MAX_FAULT_RUN + 1} consecutive readings "
-                           f"({(MAX_FAULT_RUN + 1) * dt * 1e3:.0f} ms): the controller would run blind")
-                break
-        last_q, last_qdot = meas.q, meas.qdot
+        worst = physics.screen_readings(meas.q, meas.qdot, last_q, last_qdot, run_of_faults, faults,
+                                        fault_readings)
+        if worst >= 0 and run_of_faults.flat[worst] > MAX_FAULT_RUN:
+            stop = (k, blind_reason(*divmod(worst, n), dt))
+            break
         for b in range(B):
             xb, J, _ = robot.task_terms(meas.q[b])
             x[b] = xb
@@ -172,6 +165,12 @@ def run_loop(
     log["controller_time_s"] = np.array(controller_time)
     log["x"] = robot.fk(log["q"].reshape(-1, n)).reshape(steps, B, 3)
     return log
+
+
+def blind_reason(b: int, i: int, dt: float) -> str:
+    """Why a run stopped on sensor faults: coordinate i of robot b unreadable too long."""
+    return (f"q{i} of robot {b} unreadable for {MAX_FAULT_RUN + 1} consecutive readings "
+            f"({(MAX_FAULT_RUN + 1) * dt * 1e3:.0f} ms): the controller would run blind")
 
 
 # Consecutive unreadable readings of one coordinate after which the run stops (50 ms at 1 kHz):

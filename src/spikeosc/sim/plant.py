@@ -28,23 +28,13 @@ import mujoco
 import numpy as np
 
 from spikeosc.robots.model import RobotModel
+from spikeosc.sim import physics
 
 
-def _motor_response(tau: np.ndarray, tau_lin: float) -> np.ndarray:
-    """Delivered torque for a commanded torque: linear beyond tau_lin, attenuated below.
-
-    Below tau_lin the delivered fraction follows the cubic h(u) = 2u^2 - u^3 (u = |tau|/tau_lin):
-    zero slope at zero (small commands barely move the rotor: cogging, driver dead band), and value
-    and slope matched at tau_lin so the response is C1 and monotonic.
-    """
-    if tau_lin <= 0:
-        return tau
-    u = np.abs(tau) / tau_lin
-    small = u < 1.0
-    out = tau.copy()
-    us = u[small]
-    out[small] = np.sign(tau[small]) * tau_lin * (2.0 * us**2 - us**3)
-    return out
+def motor_response(tau: np.ndarray, tau_lin: float) -> np.ndarray:
+    """Delivered torque for commanded torques (any shape): `spikeosc.sim.physics.motor_response`
+    elementwise (linear beyond tau_lin, attenuated below by h(u) = 2u^2 - u^3)."""
+    return physics.motor_response_array(np.asarray(tau, dtype=float), float(tau_lin))
 
 
 @dataclass(frozen=True)
@@ -73,7 +63,7 @@ class PlantConfig:
     friction_neg: tuple[float, ...] = (0.035, 0.040, 0.070)
     friction_v_scale: float = 0.01  # rad/s over which the asymmetric part switches on
 
-    # Motor response: linear beyond 0.2 N m (the paper), attenuated below (see _motor_response).
+    # Motor response: linear beyond 0.2 N m (the paper), attenuated below (see motor_response).
     motor_nonlinearity_on: bool = True
     motor_linear_torque: float = 0.2
 
@@ -147,14 +137,19 @@ class Plant:
         self.config = config
         self.batch = batch
         self.model = self._configured_model(robot, config)
+        self._AT = np.ascontiguousarray(robot.A.T)
         self.data = [mujoco.MjData(self.model) for _ in range(batch)]
         self.substeps = int(round(config.control_period / config.physics_dt))
-        self._res = 2.0 * np.pi / config.encoder_cpr
-        self._delta = 0.5 * (np.asarray(config.friction_pos) - np.asarray(config.friction_neg))
-        self._q_meas_prev = np.zeros((batch, n))
-        self._qdot_est = np.zeros((batch, n))
+        # Sensing and friction constants and the sensing state, public for the engine's compiled
+        # backend, which steps the same MjData and continues the same state.
+        self.encoder_resolution = 2.0 * np.pi / config.encoder_cpr  # rad per count
+        self.friction_delta = 0.5 * (np.asarray(config.friction_pos) - np.asarray(config.friction_neg))
+        tau_f = config.velocity_filter_tau
+        self.velocity_alpha = 1.0 if tau_f <= 0 else config.control_period / (tau_f + config.control_period)
+        self.q_meas_prev = np.zeros((batch, n))  # last encoder reading
+        self.qdot_est = np.zeros((batch, n))  # velocity estimate
         self.time = 0.0
-        self._fault_rng = np.random.default_rng(config.fault_seed)
+        self.fault_rng = np.random.default_rng(config.fault_seed)  # sensor-fault draws
 
     @staticmethod
     def _configured_model(robot: RobotModel, cfg: PlantConfig) -> mujoco.MjModel:
@@ -196,43 +191,43 @@ class Plant:
             d.qvel[self.robot.dof_adr] = self.robot.Ainv @ qdot[b]
             mujoco.mj_forward(self.model, d)
         self.time = 0.0
-        self._fault_rng = np.random.default_rng(self.config.fault_seed)
+        self.fault_rng = np.random.default_rng(self.config.fault_seed)
         q_meas = self._quantize(q)
-        self._q_meas_prev = q_meas
-        self._qdot_est = np.zeros_like(q) if self.config.quantize_on else np.array(qdot, dtype=float)
-        return Measurement(q_meas.copy(), self._qdot_est.copy())
+        self.q_meas_prev = q_meas
+        self.qdot_est = np.zeros_like(q) if self.config.quantize_on else np.array(qdot, dtype=float)
+        return Measurement(q_meas.copy(), self.qdot_est.copy())
 
     @property
     def q(self) -> np.ndarray:
         """True coordinates (B, n), for logging and metrics; controllers see `Measurement`."""
         out = np.empty((self.batch, self.robot.n))
         for b, d in enumerate(self.data):
-            out[b] = self.robot.A @ d.qpos[self.robot.qpos_adr]
+            out[b] = physics.coordinates(self.robot.A, d.qpos, self.robot.qpos_adr)
         return out
 
     @property
     def qdot(self) -> np.ndarray:
         out = np.empty((self.batch, self.robot.n))
         for b, d in enumerate(self.data):
-            out[b] = self.robot.A @ d.qvel[self.robot.dof_adr]
+            out[b] = physics.coordinates(self.robot.A, d.qvel, self.robot.dof_adr)
         return out
 
     def _quantize(self, q: np.ndarray) -> np.ndarray:
         if not self.config.quantize_on:
             return np.array(q, dtype=float)
-        return np.round(q / self._res) * self._res
+        return np.round(q / self.encoder_resolution) * self.encoder_resolution
 
     # ------------------------------------------------------------------------------------ stepping
     def delivered_torque(self, tau_cmd: np.ndarray) -> np.ndarray:
         """What the motors apply for a command: torque limit, then the motor's response."""
         cfg = self.config
-        tau = np.array(tau_cmd, dtype=float)
-        if cfg.torque_limit_on:
-            lim = np.asarray(cfg.torque_limit)
-            tau = np.clip(tau, -lim, lim)
-        if cfg.motor_nonlinearity_on:
-            tau = _motor_response(tau, cfg.motor_linear_torque)
-        return tau
+        tau = np.array(tau_cmd, dtype=float).reshape(-1, self.robot.n)
+        out = np.empty_like(tau)
+        lim = np.asarray(cfg.torque_limit, dtype=float)
+        for b in range(tau.shape[0]):
+            physics.delivered_torque(tau[b], cfg.torque_limit_on, lim, cfg.motor_nonlinearity_on,
+                                     float(cfg.motor_linear_torque), out[b])
+        return out.reshape(np.shape(tau_cmd))
 
     def step(self, tau_cmd: np.ndarray) -> Measurement:
         """Apply torque commands (B, n) for one control period and return the new measurement."""
@@ -250,29 +245,29 @@ class Plant:
                 d.ctrl[act] = tau[b] / gear
             else:
                 d.qfrc_applied[dof] = qfrc_act[b]
-            if cfg.friction_on and np.any(self._delta):
+            if cfg.friction_on and np.any(self.friction_delta):
                 # The asymmetric friction part is smooth in velocity, so holding it over one
                 # control period (like the command) is accurate and keeps the substeps in C.
-                v = A @ d.qvel[dof]
-                extra = A.T @ (-self._delta * (1.0 - np.exp(-np.abs(v) / cfg.friction_v_scale)))
+                extra = physics.asymmetric_friction(A, self._AT, d.qvel[dof], self.friction_delta,
+                                                    float(cfg.friction_v_scale))
                 d.qfrc_applied[dof] = extra if m.nu else qfrc_act[b] + extra
             mujoco.mj_step(m, d, self.substeps)
         self.time += cfg.control_period
         return self._measure()
 
     def _measure(self) -> Measurement:
-        q_meas = self._quantize(self.q)
-        if self.config.quantize_on or self.config.velocity_filter_tau > 0:
-            raw = (q_meas - self._q_meas_prev) / self.config.control_period
-            tau_f = self.config.velocity_filter_tau
-            alpha = 1.0 if tau_f <= 0 else self.config.control_period / (tau_f + self.config.control_period)
-            self._qdot_est = self._qdot_est + alpha * (raw - self._qdot_est)
-        else:
-            self._qdot_est = self.qdot
-        self._q_meas_prev = q_meas
-        meas = Measurement(q_meas.copy(), self._qdot_est.copy())
-        if self.config.sensor_fault_rate > 0:
-            bad = self._fault_rng.uniform(size=q_meas.shape) < self.config.sensor_fault_rate
+        cfg = self.config
+        filter_on = cfg.velocity_filter_tau > 0
+        q_meas = np.empty((self.batch, self.robot.n))
+        qdot_true = self.qdot if not (cfg.quantize_on or filter_on) else q_meas  # unread otherwise
+        q_true = self.q
+        for b in range(self.batch):
+            physics.sense(q_true[b], qdot_true[b], cfg.quantize_on, self.encoder_resolution, filter_on,
+                          self.velocity_alpha, cfg.control_period, self.q_meas_prev[b],
+                          self.qdot_est[b], q_meas[b])
+        meas = Measurement(q_meas, self.qdot_est.copy())
+        if cfg.sensor_fault_rate > 0:
+            bad = self.fault_rng.uniform(size=q_meas.shape) < cfg.sensor_fault_rate
             meas.q[bad] = np.nan
             meas.qdot[bad] = np.nan
         return meas

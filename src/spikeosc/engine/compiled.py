@@ -1,0 +1,499 @@
+"""The compiled backend: whole chunks of an episode's control steps in one Numba call.
+
+`run_loop` (the Python backend) spends ~100 us of Python per control step on microseconds of
+arithmetic. Here the same steps run in Numba and MuJoCo's C functions are called from the
+compiled code (`spikeosc.engine.mujoco_c`), so nothing returns to Python until a chunk ends
+(`progress_every` steps; the progress callback runs between chunks).
+
+Each component of the episode gives this backend a named tuple (`compiled_params()`, or the
+neural controller's `network`, a `kernels.Network`), and the compiled loop picks the law for it
+by its class (`controller_torque`, `host_torque`, `record` below: one line per component kind).
+The laws themselves are the ones the Python components call: `control.osc.analytical_torque`,
+`damping_torque`, `control.nullspace.posture_torque`, the network kernels, and the plant's
+`spikeosc.sim.physics`. So the two backends give the same numbers bit for bit wherever the host
+kinematics agree (tests/test_engine.py).
+
+One control step k, for the B robots (the order of `run_loop`):
+  1. screen the readings (`physics.screen_readings`); stop if one coordinate was unreadable for
+     more than MAX_FAULT_RUN steps in a row;
+  2. per robot: host kinematics at the measured q (x, J, and Gamma_g or M where a component needs
+     them), xdot = J qdot, f* = clip(kp (x_des - x) - kv xdot), the controller's torque (timed),
+     the host terms' torques added, the reference torque, the log;
+  3. the recorders; stop on a non-finite command;
+  4. per robot: the plant (delivered torque, asymmetric friction, MuJoCo substeps, sensing,
+     sensor faults from the plant's own random stream, drawn up front in its order);
+  5. the divergence guard on the new state (`sim.loop.DivergenceGuard`'s bounds); its reason
+     is then worded by the guard itself from the stopped plant, so both backends say the same.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import mujoco
+import numba
+import numpy as np
+from numba.extending import overload
+
+from spikeosc.control.nullspace import PostureParams, posture_torque
+from spikeosc.control.osc import AnalyticalParams, DampingParams, analytical_torque, damping_torque
+from spikeosc.engine import mujoco_c as C
+from spikeosc.engine.recorders import RasterParams
+from spikeosc.runtime import kernels
+from spikeosc.sim import physics
+
+
+def _tuple(name: str, fields: str) -> type:
+    cls = namedtuple(name, fields.split())
+    cls.__module__ = __name__  # importable by name: the disk cache pickles the type
+    return cls
+
+
+# The episode as data, a few named groups (fields documented where they are filled, `_groups`).
+Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr A AT Ainv AinvT site nv nq nu "
+                  "gear substeps want_g want_m")
+PlantParams = _tuple("PlantParams", "limit_on limit motor_on tau_lin friction_on any_delta delta "
+                                    "v_scale quantize_on res filter_on alpha period fault_on fault_u")
+Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref")
+Guard = _tuple("Guard", "lo hi max_speed max_error max_fault_run")
+State = _tuple("State", "qm qd qd_est q_prev last_q last_qd run faults readings clipped clip_comp "
+                        "x ctrl_time counts stop")
+Log = _tuple("Log", "q q_meas f tau tau_ctrl tau_ref")
+Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
+
+# stop codes (State.stop = [step, code, robot, coordinate])
+BLIND, BAD_COMMAND, BAD_STATE = 1, 2, 3
+# State.counts: controller calls, plant steps
+CALLS, PLANT_STEPS = 0, 1
+
+
+# ------------------------------------------------------------------ component laws, by kind
+def controller_torque(ctrl, b, k_net, q, f, J, G, out):
+    """Robot b's controller torque (n,) into out (resolved at compile time by ctrl's class)."""
+
+
+@overload(controller_torque)
+def _controller_torque(ctrl, b, k_net, q, f, J, G, out):
+    cls = getattr(ctrl, "instance_class", None)
+    if cls is kernels.Network:
+        def neural(ctrl, b, k_net, q, f, J, G, out):
+            kernels.set_robot_inputs(ctrl.inputs.u, b, q, f)
+            kernels.period_of_groups(b, ctrl.inputs, ctrl.neurons, ctrl.decoder, ctrl.transport,
+                                     ctrl.filter, ctrl.graph, k_net)
+            o = ctrl.filter.out
+            for i in range(out.shape[0]):
+                out[i] = o[b, i]
+        return neural
+    if cls is AnalyticalParams:
+        def analytical(ctrl, b, k_net, q, f, J, G, out):
+            analytical_torque(J, G, f, out)
+        return analytical
+    if cls is Off:
+        return lambda ctrl, b, k_net, q, f, J, G, out: None
+    return None
+
+
+def host_torque(term, J, M, q, qd, f, out):
+    """A host term's torque (n,) for one robot into out."""
+
+
+@overload(host_torque)
+def _host_torque(term, J, M, q, qd, f, out):
+    cls = getattr(term, "instance_class", None)
+    if cls is PostureParams:
+        def posture(term, J, M, q, qd, f, out):
+            posture_torque(J, M, q, qd, term.rest, term.kp, term.kd, out)
+        return posture
+    if cls is DampingParams:
+        def damping(term, J, M, q, qd, f, out):
+            damping_torque(J, qd, term.kv, out)
+        return damping
+    if cls is Off:
+        return lambda term, J, M, q, qd, f, out: None
+    return None
+
+
+def record(rec, k, ctrl):
+    """A recorder's work after control step k."""
+
+
+@overload(record)
+def _record(rec, k, ctrl):
+    cls = getattr(rec, "instance_class", None)
+    if cls is RasterParams:
+        def raster(rec, k, ctrl):
+            if rec.k0 <= k < rec.k1:
+                src = ctrl.neurons.raster
+                dst = rec.out[k - rec.k0]
+                for s in range(dst.shape[0]):
+                    for i in range(dst.shape[1]):
+                        c = src[0, s, i]
+                        dst[s, i] = 255 if c > 255.0 else np.uint8(c)
+        return raster
+    if cls is Off:
+        return lambda rec, k, ctrl: None
+    return None
+
+
+# ------------------------------------------------------------------ the loop
+@numba.njit(inline="always")
+def _host(mj, q, x, J, G, M, jacp, full, bias):
+    """x, J (and Gamma_g, M) at measured q, as RobotModel.task_terms / mass_matrix compute them."""
+    n = mj.qpos_adr.shape[0]
+    h = mj.host[0]
+    hp = C.f64(h[C.QPOS], mj.nq)
+    hv = C.f64(h[C.QVEL], mj.nv)
+    qpos = np.dot(mj.Ainv, q)
+    for i in range(n):
+        hp[mj.qpos_adr[i]] = qpos[i]
+    for i in range(mj.nv):
+        hv[i] = 0.0
+    C.call_md(mj.fn[C.KIN], mj.m_host, h[C.DATA])
+    C.call_md(mj.fn[C.COMPOS], mj.m_host, h[C.DATA])
+    C.call_jacsite(mj.fn[C.JACSITE], mj.m_host, h[C.DATA], jacp.ctypes.data, mj.site)
+    xs = C.f64(h[C.XPOS] + 24 * mj.site, 3)
+    for i in range(3):
+        x[i] = xs[i]
+    Jd = np.empty((3, n))
+    for r in range(3):
+        for i in range(n):
+            Jd[r, i] = jacp[r * mj.nv + mj.dof_adr[i]]
+    J[:, :] = np.dot(Jd, mj.Ainv)
+    if mj.want_g:
+        C.call_md(mj.fn[C.COMVEL], mj.m_host, h[C.DATA])
+        C.call_rne(mj.fn[C.RNE], mj.m_host, h[C.DATA], bias.ctypes.data)
+        bd = np.empty(n)
+        for i in range(n):
+            bd[i] = bias[mj.dof_adr[i]]
+        G[:] = np.dot(mj.AinvT, bd)
+    if mj.want_m:
+        C.call_md(mj.fn[C.TENDON], mj.m_host, h[C.DATA])
+        C.call_md(mj.fn[C.MAKEM], mj.m_host, h[C.DATA])
+        C.call_mdp(mj.fn[C.FULLM], mj.m_host, h[C.DATA], full.ctypes.data)
+        Md = np.empty((n, n))
+        for r in range(n):
+            for c in range(n):
+                Md[r, c] = full[mj.dof_adr[r], mj.dof_adr[c]]
+        M[:, :] = np.dot(np.dot(mj.AinvT, Md), mj.Ainv)
+
+
+@numba.njit(inline="always")
+def _plant_step(mj, pl, st, k, b, tau, td):
+    """Plant.step for robot b, then Plant._measure (with the pre-drawn sensor faults of step k)."""
+    n = mj.qpos_adr.shape[0]
+    p = mj.plant[b]
+    physics.delivered_torque(tau, pl.limit_on, pl.limit, pl.motor_on, pl.tau_lin, td)
+    qf = C.f64(p[C.QFRC], mj.nv)
+    pv = C.f64(p[C.QVEL], mj.nv)
+    tq = np.zeros(n)
+    if mj.nu > 0:
+        c = C.f64(p[C.CTRL], mj.nu)
+        for i in range(n):
+            c[i] = td[i] / mj.gear[i]
+    else:
+        tq = np.dot(td, mj.A)
+        for i in range(n):
+            qf[mj.dof_adr[i]] = tq[i]
+    if pl.friction_on and pl.any_delta:
+        vd = np.empty(n)
+        for i in range(n):
+            vd[i] = pv[mj.dof_adr[i]]
+        extra = physics.asymmetric_friction(mj.A, mj.AT, vd, pl.delta, pl.v_scale)
+        for i in range(n):
+            qf[mj.dof_adr[i]] = extra[i] if mj.nu > 0 else tq[i] + extra[i]
+    for s in range(mj.substeps):
+        C.call_md(mj.fn[C.STEP], mj.m_plant, p[C.DATA])
+    pq = C.f64(p[C.QPOS], mj.nq)
+    q_true = physics.coordinates(mj.A, pq, mj.qpos_adr)
+    qdot_true = q_true
+    if not (pl.quantize_on or pl.filter_on):
+        qdot_true = physics.coordinates(mj.A, pv, mj.dof_adr)
+    physics.sense(q_true, qdot_true, pl.quantize_on, pl.res, pl.filter_on, pl.alpha, pl.period,
+                  st.q_prev[b], st.qd_est[b], st.qm[b])
+    for i in range(n):
+        st.qd[b, i] = st.qd_est[b, i]
+    if pl.fault_on:
+        for i in range(n):
+            if pl.fault_u[k, b, i] < 0.0:  # pre-drawn: negative marks a fault
+                st.qm[b, i] = np.nan
+                st.qd[b, i] = np.nan
+
+
+@numba.njit(inline="always")
+def _state_bad(mj, guard, st, x_des_k):
+    """True where DivergenceGuard.check_state would give a reason."""
+    B, n = st.qm.shape
+    for b in range(B):
+        if C.i32(mj.plant[b, C.WARN_BADQACC], 1)[0] > 0:
+            return True
+    for b in range(B):
+        p = mj.plant[b]
+        q = physics.coordinates(mj.A, C.f64(p[C.QPOS], mj.nq), mj.qpos_adr)
+        qd = physics.coordinates(mj.A, C.f64(p[C.QVEL], mj.nv), mj.dof_adr)
+        for i in range(n):
+            if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
+                return True
+            if q[i] < guard.lo[i] or q[i] > guard.hi[i] or abs(qd[i]) > guard.max_speed:
+                return True
+        e = 0.0
+        for i in range(3):
+            d = st.x[b, i] - x_des_k[i]
+            e += d * d
+        if np.sqrt(e) > guard.max_error:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, recs):
+    """Control steps k_begin..k_end-1 of the episode; returns the next step to run (k_end, or
+    the step after a stop, with State.stop filled)."""
+    B, n = st.qm.shape
+    J = np.empty((3, n))
+    G = np.zeros(n)
+    M = np.zeros((n, n))
+    jacp = np.empty(3 * mj.nv)
+    full = np.empty((mj.nv, mj.nv))
+    bias = np.empty(mj.nv)
+    xb = np.empty(3)
+    tau = np.empty((B, n))
+    part = np.empty(n)
+    acc = np.empty(n)
+    td = np.empty(n)
+    ts = np.zeros(2, dtype=np.int64)
+    for k in range(k_begin, k_end):
+        worst = physics.screen_readings(st.qm, st.qd, st.last_q, st.last_qd, st.run, st.faults,
+                                        st.readings)
+        if worst >= 0 and st.run[worst // n, worst % n] > guard.max_fault_run:
+            st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k, BLIND, worst // n, worst % n
+            return k
+        k_net = task.k_net0 + k * task.n_sub
+        for b in range(B):
+            _host(mj, st.qm[b], xb, J, G, M, jacp, full, bias)
+            for i in range(3):
+                st.x[b, i] = xb[i]
+            xdot = np.dot(J, st.qd[b])
+            over = False
+            fb = log.f[k, b]
+            for i in range(3):
+                fi = task.kp[i] * (task.x_des[k, i] - xb[i]) - task.kv[i] * xdot[i]
+                if abs(fi) > task.force_limit:
+                    over = True
+                    st.clip_comp[b, i] += 1
+                    fi = task.force_limit if fi > 0 else -task.force_limit
+                fb[i] = fi
+            if over:
+                st.clipped[b] += 1
+            t0 = C.now(mj.fn, ts)
+            controller_torque(ctrl, b, k_net, st.qm[b], fb, J, G, part)
+            st.ctrl_time[0] += C.now(mj.fn, ts) - t0
+            if task.has_terms:
+                for i in range(n):
+                    log.tau_ctrl[k, b, i] = part[i]
+                    acc[i] = 0.0
+                first = True
+                for term in numba.literal_unroll(terms):
+                    host_torque(term, J, M, st.qm[b], st.qd[b], fb, td)
+                    for i in range(n):
+                        acc[i] = td[i] if first else acc[i] + td[i]
+                    first = False
+                for i in range(n):
+                    part[i] = part[i] + acc[i]
+            for i in range(n):
+                tau[b, i] = part[i]
+                log.tau[k, b, i] = part[i]
+                log.q_meas[k, b, i] = st.qm[b, i]
+            log.q[k, b] = physics.coordinates(mj.A, C.f64(mj.plant[b, C.QPOS], mj.nq), mj.qpos_adr)
+            if task.has_ref:
+                controller_torque(ref, b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
+        st.counts[CALLS] += 1
+        for rec in numba.literal_unroll(recs):
+            record(rec, k, ctrl)
+        for b in range(B):
+            for i in range(n):
+                if not np.isfinite(tau[b, i]):
+                    st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k + 1, BAD_COMMAND, b, i
+                    return k + 1
+        for b in range(B):
+            _plant_step(mj, pl, st, k, b, tau[b], td)
+        st.counts[PLANT_STEPS] += 1
+        if _state_bad(mj, guard, st, task.x_des[k]):
+            st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k + 1, BAD_STATE, -1, -1
+            return k + 1
+    return k_end
+
+
+# ------------------------------------------------------------------ Python side
+class NotCompiled(Exception):
+    """An episode component the compiled backend has no implementation for (the message says
+    which); `engine.run(backend="auto")` then uses the Python backend."""
+
+
+def controller_params(ctrl, what: str = "controller"):
+    """The compiled form of a controller: a neural controller's `network`, or `compiled_params()`."""
+    net = getattr(ctrl, "network", None)
+    if isinstance(net, kernels.Network) and hasattr(ctrl, "advanced") and hasattr(ctrl, "transport_step"):
+        return net
+    fn = getattr(ctrl, "compiled_params", None)
+    if fn is not None:
+        p = fn()
+        if isinstance(p, AnalyticalParams):
+            return p
+    raise NotCompiled(f"the {what} {type(ctrl).__name__} has no compiled implementation")
+
+
+def term_params(term):
+    fn = getattr(term, "compiled_params", None)
+    p = fn() if fn is not None else None
+    if not isinstance(p, (PostureParams, DampingParams)):
+        raise NotCompiled(f"the host term {type(term).__name__} has no compiled implementation")
+    return p
+
+
+def recorder_params(rec):
+    fn = getattr(rec, "compiled_params", None)
+    p = fn() if fn is not None else None
+    if not isinstance(p, RasterParams):
+        raise NotCompiled(f"the recorder {type(rec).__name__} has no compiled implementation")
+    return p
+
+
+def check(episode) -> None:
+    """Raise NotCompiled naming the first component of `episode` this backend cannot run."""
+    if episode.hooks:
+        raise NotCompiled("the episode has on_step hooks (Python callables)")
+    if episode.target_online is not None:
+        raise NotCompiled("the episode's target is asked for online (a Python callable)")
+    ctrl = controller_params(episode.controller)
+    if episode.reference is not None:
+        ref = controller_params(episode.reference, "reference")
+        if not isinstance(ref, AnalyticalParams):
+            raise NotCompiled("a neural reference controller has no compiled implementation")
+    for term in episode.host:
+        term_params(term)
+    for rec in episode.recorders:
+        recorder_params(rec)
+        if not isinstance(ctrl, kernels.Network):
+            raise NotCompiled("a spike raster needs a neural controller")
+    if int(np.prod(np.shape(episode.pd.kp))) != 3:
+        raise NotCompiled("the compiled task PD is the 3-D position law")
+
+
+def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.ndarray]:
+    """The episode on the compiled backend; `run_loop`'s log (see `spikeosc.engine.run`)."""
+    from spikeosc.sim.loop import MAX_FAULT_RUN, DivergenceGuard, blind_reason
+
+    check(episode)
+    plant, pd, robot, cfg = episode.plant, episode.pd, episode.plant.robot, episode.plant.config
+    ctrl_obj, ref_obj = episode.controller, episode.reference
+    dt = cfg.control_period
+    steps = int(round(episode.duration / dt))
+    B, n = plant.batch, robot.n
+    neural = isinstance(controller_params(ctrl_obj), kernels.Network)
+    if neural:
+        if getattr(ctrl_obj, "batch", B) != B:
+            raise ValueError(f"controller batch {ctrl_obj.batch} != plant batch {B}")
+        if abs(ctrl_obj.control_period - dt) > 1e-12:
+            raise ValueError(f"controller control period {ctrl_obj.control_period} != plant's {dt}")
+    t = np.arange(steps) * dt
+    x_des = np.ascontiguousarray(np.broadcast_to(episode.target(t), (steps, 3)), dtype=float)
+    log = {"t": t, "q": np.empty((steps, B, n)), "q_meas": np.empty((steps, B, n)),
+           "x_des": np.broadcast_to(x_des[:, None, :], (steps, B, 3)).copy(),
+           "f": np.empty((steps, B, 3)), "tau": np.empty((steps, B, n))}
+    if ref_obj is not None:
+        log["tau_ref"] = np.empty((steps, B, n))
+    if episode.host:
+        log["tau_ctrl"] = np.empty((steps, B, n))
+    # 1. reset every component, as run_loop does
+    ctrl_obj.reset()
+    meas = plant.reset(episode.q_start)
+    if hasattr(ctrl_obj, "prime"):
+        ctrl_obj.prime(meas.q, np.zeros((B, 3)))
+    for c in (*episode.host, *episode.recorders):
+        if hasattr(c, "reset"):
+            c.reset()
+    ctrl = controller_params(ctrl_obj)
+    ref = controller_params(ref_obj, "reference") if ref_obj is not None else Off(0)
+    terms = tuple(term_params(h) for h in episode.host) or (Off(0),)
+    recs = tuple(recorder_params(r) for r in episode.recorders) or (Off(0),)
+    # 2. the episode's groups
+    m = plant.model
+    want_m = any(isinstance(p, PostureParams) for p in terms)
+    want_g = isinstance(ctrl, AnalyticalParams) or isinstance(ref, AnalyticalParams)
+    host_data = mujoco.MjData(robot.model)  # the host's scratch, like RobotModel.task_terms
+    A = np.ascontiguousarray(robot.A, dtype=float)
+    Ainv = np.ascontiguousarray(robot.Ainv, dtype=float)
+    mj = Mj(C.FN, m._address, robot.model._address, C.addresses(plant.data), C.addresses([host_data]),
+            np.ascontiguousarray(robot.qpos_adr, dtype=np.int64),
+            np.ascontiguousarray(robot.dof_adr, dtype=np.int64), A, np.ascontiguousarray(A.T), Ainv,
+            np.ascontiguousarray(Ainv.T), int(robot.site_id), int(m.nv), int(m.nq), int(m.nu),
+            np.ascontiguousarray(m.actuator_gear[robot.actuator_ids, 0] if m.nu else np.ones(n), dtype=float),
+            int(plant.substeps), bool(want_g), bool(want_m))
+    fault_on = cfg.sensor_fault_rate > 0
+    fault_u = np.zeros((1, 1, 1))
+    if fault_on:  # the plant's own stream, drawn in its order: one (B, n) uniform per step
+        u = np.stack([plant.fault_rng.uniform(size=(B, n)) for _ in range(steps)])
+        fault_u = np.where(u < cfg.sensor_fault_rate, -1.0, 1.0)
+    delta = np.asarray(plant.friction_delta, dtype=float)
+    pl = PlantParams(bool(cfg.torque_limit_on), np.asarray(cfg.torque_limit, dtype=float),
+                     bool(cfg.motor_nonlinearity_on), float(cfg.motor_linear_torque),
+                     bool(cfg.friction_on), bool(np.any(delta != 0.0)), delta,
+                     float(cfg.friction_v_scale), bool(cfg.quantize_on), float(plant.encoder_resolution),
+                     bool(cfg.velocity_filter_tau > 0), float(plant.velocity_alpha), float(dt),
+                     bool(fault_on), fault_u)
+    task = Task(np.ascontiguousarray(pd.kp, dtype=float), np.ascontiguousarray(pd.kv, dtype=float),
+                float(pd.gains.force_limit), x_des, int(getattr(ctrl_obj, "n_sub", 1)),
+                int(ctrl_obj.transport_step) if neural else 0, bool(episode.host), ref_obj is not None)
+    guard_obj = DivergenceGuard(robot)
+    guard = Guard(np.asarray(guard_obj.lo, dtype=float), np.asarray(guard_obj.hi, dtype=float),
+                  float(guard_obj.MAX_SPEED), float(guard_obj.MAX_ERROR), int(MAX_FAULT_RUN))
+    qm = np.ascontiguousarray(meas.q, dtype=float)
+    qd = np.ascontiguousarray(meas.qdot, dtype=float)
+    st = State(qm, qd, plant.qdot_est, plant.q_meas_prev, qm.copy(), qd.copy(),
+               np.zeros((B, n), dtype=np.int64), np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64),
+               np.zeros(B, dtype=np.int64), np.zeros((B, 3), dtype=np.int64), np.zeros((B, 3)),
+               np.zeros(1), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64))
+    empty = np.zeros((1, 1, 1))
+    lg = Log(log["q"], log["q_meas"], log["f"], log["tau"], log.get("tau_ctrl", empty),
+             log.get("tau_ref", empty))
+    # 3. chunks, with the progress callback between them (at run_loop's cadence)
+    k = 0
+    while k < steps:
+        end = min(steps, (k // progress_every + 1) * progress_every)
+        k = run_chunk(k, end, mj, pl, task, guard, st, lg, ctrl, ref, terms, recs)
+        if st.stop[0] >= 0:
+            break
+        if on_progress is not None and k % progress_every == 0:
+            on_progress(k, steps)
+    # 4. the components' own bookkeeping, as if they had been called step by step
+    calls, plant_steps = int(st.counts[CALLS]), int(st.counts[PLANT_STEPS])
+    pd.steps += calls * B
+    pd.clipped_steps += int(st.clipped.sum())
+    pd.clipped_components += st.clip_comp.sum(axis=0)
+    plant.time += plant_steps * dt
+    if neural:
+        ctrl_obj.advanced(calls)
+    stop = None
+    if st.stop[0] >= 0:
+        kept, code, b, i = (int(v) for v in st.stop)
+        if code == BLIND:
+            why = blind_reason(b, i, dt)
+        elif code == BAD_COMMAND:
+            why = guard_obj.check_command(log["tau"][kept - 1])
+        else:
+            why = guard_obj.check_state(plant, st.x, log["x_des"][kept - 1])
+            if why is None:  # a bound met exactly at rounding level: say what the compiled guard saw
+                why = "the compiled divergence guard stopped the run (state at a bound)"
+        stop = (kept, why)
+    if stop is not None:
+        kept = stop[0]
+        for key in list(log):
+            log[key] = log[key][:kept]
+        steps = kept
+        log["stopped_at_s"] = np.array(kept * dt)
+        log["stop_reason"] = np.array(stop[1])
+    log["sensor_faults"] = st.faults
+    log["sensor_fault_readings"] = st.readings
+    log["controller_time_s"] = np.array(float(st.ctrl_time[0]))
+    log["x"] = robot.fk(log["q"].reshape(-1, n)).reshape(steps, B, 3)
+    return log
