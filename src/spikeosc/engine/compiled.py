@@ -135,6 +135,37 @@ def _record(rec, k, ctrl):
     return None
 
 
+def _unrolled(name: str, head: str, body: str, count: int):
+    """A function `name(seq, <head>)` that runs `body` for seq[0], seq[1], ... in order (the
+    component tuples are heterogeneous, one named-tuple type per kind, so the loop over them is
+    written out per length at compile time; `{i}` in body is the index)."""
+    lines = [f"def {name}(seq, {head}):"] + [body.format(i=i) for i in range(count)] + ["    return None"]
+    scope = {"host_torque": host_torque, "record": record}
+    exec("\n".join(lines), scope)
+    return scope[name]
+
+
+def host_sum(seq, J, M, q, qd, f, td, acc):
+    """acc = the sum of the host terms' torques (seq), in the episode's order (as run_loop's)."""
+
+
+@overload(host_sum)
+def _host_sum(seq, J, M, q, qd, f, td, acc):
+    body = ("    host_torque(seq[{i}], J, M, q, qd, f, td)\n"
+            "    for j in range(acc.shape[0]):\n"
+            "        acc[j] = td[j] if {i} == 0 else acc[j] + td[j]")
+    return _unrolled("host_sum", "J, M, q, qd, f, td, acc", body, len(seq))
+
+
+def record_all(seq, k, ctrl):
+    """Every recorder's (seq) work after control step k, in the episode's order."""
+
+
+@overload(record_all)
+def _record_all(seq, k, ctrl):
+    return _unrolled("record_all", "k, ctrl", "    record(seq[{i}], k, ctrl)", len(seq))
+
+
 # ------------------------------------------------------------------ the loop
 @numba.njit(inline="always")
 def _host(mj, q, x, J, G, M, jacp, full, bias):
@@ -291,12 +322,7 @@ def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, re
                 for i in range(n):
                     log.tau_ctrl[k, b, i] = part[i]
                     acc[i] = 0.0
-                first = True
-                for term in numba.literal_unroll(terms):
-                    host_torque(term, J, M, st.qm[b], st.qd[b], fb, td)
-                    for i in range(n):
-                        acc[i] = td[i] if first else acc[i] + td[i]
-                    first = False
+                host_sum(terms, J, M, st.qm[b], st.qd[b], fb, td, acc)
                 for i in range(n):
                     part[i] = part[i] + acc[i]
             for i in range(n):
@@ -307,8 +333,7 @@ def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, re
             if task.has_ref:
                 controller_torque(ref, b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
         st.counts[CALLS] += 1
-        for rec in numba.literal_unroll(recs):
-            record(rec, k, ctrl)
+        record_all(recs, k, ctrl)
         for b in range(B):
             for i in range(n):
                 if not np.isfinite(tau[b, i]):
