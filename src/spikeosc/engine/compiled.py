@@ -58,7 +58,7 @@ Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref")
 Guard = _tuple("Guard", "lo hi max_speed max_error max_fault_run")
 State = _tuple("State", "qm qd qd_est q_prev last_q last_qd run faults readings clipped clip_comp "
                         "x ctrl_time counts stop")
-Log = _tuple("Log", "q q_meas f tau tau_ctrl tau_ref")
+Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref")
 Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
 
 # stop codes (State.stop = [step, code, robot, coordinate])
@@ -209,6 +209,20 @@ def _host(mj, q, x, J, G, M, jacp, full, bias):
 
 
 @numba.njit(inline="always")
+def _site_x(mj, q, out):
+    """The end effector's position at coordinates q (RobotModel.fk): the log's true x."""
+    h = mj.host[0]
+    hp = C.f64(h[C.QPOS], mj.nq)
+    qpos = np.dot(mj.Ainv, q)
+    for i in range(qpos.shape[0]):
+        hp[mj.qpos_adr[i]] = qpos[i]
+    C.call_md(mj.fn[C.KIN], mj.m_host, h[C.DATA])
+    xs = C.f64(h[C.XPOS] + 24 * mj.site, 3)
+    for i in range(3):
+        out[i] = xs[i]
+
+
+@numba.njit(inline="always")
 def _plant_step(mj, pl, st, k, b, tau, td):
     """Plant.step for robot b, then Plant._measure (with the pre-drawn sensor faults of step k)."""
     n = mj.qpos_adr.shape[0]
@@ -330,6 +344,7 @@ def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, re
                 log.tau[k, b, i] = part[i]
                 log.q_meas[k, b, i] = st.qm[b, i]
             log.q[k, b] = physics.coordinates(mj.A, C.f64(mj.plant[b, C.QPOS], mj.nq), mj.qpos_adr)
+            _site_x(mj, log.q[k, b], log.x[k, b])
             if task.has_ref:
                 controller_torque(ref, b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
         st.counts[CALLS] += 1
@@ -479,7 +494,8 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
                np.zeros(B, dtype=np.int64), np.zeros((B, 3), dtype=np.int64), np.zeros((B, 3)),
                np.zeros(1), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64))
     empty = np.zeros((1, 1, 1))
-    lg = Log(log["q"], log["q_meas"], log["f"], log["tau"], log.get("tau_ctrl", empty),
+    log["x"] = np.empty((steps, B, 3))
+    lg = Log(log["q"], log["q_meas"], log["x"], log["f"], log["tau"], log.get("tau_ctrl", empty),
              log.get("tau_ref", empty))
     # 3. chunks, with the progress callback between them (at run_loop's cadence)
     k = 0
@@ -520,5 +536,4 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
     log["sensor_faults"] = st.faults
     log["sensor_fault_readings"] = st.readings
     log["controller_time_s"] = np.array(float(st.ctrl_time[0]))
-    log["x"] = robot.fk(log["q"].reshape(-1, n)).reshape(steps, B, 3)
     return log
