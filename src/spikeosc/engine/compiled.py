@@ -511,7 +511,8 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
     pd.steps += calls * B
     pd.clipped_steps += int(st.clipped.sum())
     pd.clipped_components += st.clip_comp.sum(axis=0)
-    plant.time += plant_steps * dt
+    for _ in range(plant_steps):  # summed as Plant.step sums it, to the same last bit
+        plant.time += dt
     if neural:
         ctrl_obj.advanced(calls)
     stop = None

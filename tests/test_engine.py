@@ -1,0 +1,225 @@
+"""The one closed-loop engine: its compiled and Python backends give the same run.
+
+Every comparison is bit for bit (assert_array_equal): both backends call the same compiled
+plant physics (sim/physics.py), the same control laws (control/osc.py, control/nullspace.py),
+the same network kernels, and the compiled host kinematics call the MuJoCo functions that
+RobotModel calls, in its order. The episodes use every plant non-ideality of the default
+PlantConfig (motor response, asymmetric friction, quantized encoders, filtered velocity) and
+sensor faults, so a drift in any of them shows.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from spikeosc import engine
+from spikeosc.control.nullspace import PostureTask
+from spikeosc.control.osc import AnalyticalController, Gains, TaskDamping, TaskPD
+from spikeosc.engine import Episode, NotCompiled, SpikeRaster
+from spikeosc.nef.neurons import LIF, NeurogridQIF
+from spikeosc.robots.model import RobotModel
+from spikeosc.robots.profile import robot_profile
+from spikeosc.runtime import NeuralController
+from spikeosc.sim.loop import MAX_FAULT_RUN, run_loop
+from spikeosc.sim.plant import Plant, PlantConfig
+
+from test_network_pin import _layered
+from test_runtime import make_compiled
+
+FAULTY = replace(PlantConfig(), sensor_fault_rate=0.02, fault_seed=3)
+Q0 = np.deg2rad([5.0, -4.0, 6.0])
+LOG_KEYS = ("t", "q", "q_meas", "x", "x_des", "f", "tau", "sensor_faults", "sensor_fault_readings")
+
+
+def _ramp(x0, d=(0.03, -0.02, 0.04), T=0.1):
+    return lambda t: x0 + np.array(d) * np.minimum(t, T)[:, None] / T
+
+
+def _both(make_episode):
+    """Run a fresh episode on each backend; ((log, episode) python, (log, episode) compiled)."""
+    out = []
+    for backend in ("python", "compiled"):
+        ep = make_episode()
+        out.append((engine.run(ep, backend=backend), ep))
+    return out
+
+
+def _assert_same_logs(a, b, extra=()):
+    assert str(a["backend"]) == "python" and str(b["backend"]) == "compiled"
+    assert sorted(set(a) - {"backend"}) == sorted(set(b) - {"backend"})
+    for key in (*LOG_KEYS, *extra):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def _assert_same_pd(pa, pb):
+    assert (pa.steps, pa.clipped_steps) == (pb.steps, pb.clipped_steps)
+    np.testing.assert_array_equal(pa.clipped_components, pb.clipped_components)
+
+
+@pytest.fixture(scope="module")
+def neurobot():
+    return RobotModel.builtin("neurobot")
+
+
+def _analytical_episode(robot, cfg=FAULTY, duration=0.3, B=2, pd=None):
+    return Episode(Plant(robot, cfg, batch=B), AnalyticalController(robot), pd or TaskPD(Gains()),
+                   duration, Q0, target=_ramp(robot.fk(np.zeros(3))), reference=AnalyticalController(robot))
+
+
+def test_neurobot_analytical_backends_equal(neurobot):
+    (a, ea), (b, eb) = _both(lambda: _analytical_episode(neurobot))
+    _assert_same_logs(a, b, extra=("tau_ref",))
+    _assert_same_pd(ea.pd, eb.pd)
+    assert ea.plant.time == eb.plant.time == pytest.approx(0.3)
+    assert a["sensor_faults"].sum() > 0  # the fault path ran
+    np.testing.assert_array_equal(a["tau"], a["tau_ref"])  # the reference is the same law
+    # the Python backend is run_loop itself, whose log is what the commands read today
+    c = run_loop(Plant(neurobot, FAULTY, batch=2), AnalyticalController(neurobot), TaskPD(Gains()),
+                 _ramp(neurobot.fk(np.zeros(3))), 0.3, Q0, reference=AnalyticalController(neurobot))
+    for key in LOG_KEYS:
+        np.testing.assert_array_equal(a[key], c[key], err_msg=key)
+
+
+@pytest.mark.parametrize("model", [LIF(), NeurogridQIF()], ids=["lif", "qif"])
+def test_neurobot_neural_backends_equal_spike_for_spike(neurobot, model):
+    comp = make_compiled(model, n=64)
+    ctrls, rasters = [], []
+
+    def episode():
+        ctrl = NeuralController(comp, batch=2, seed=4, record=True)
+        raster = SpikeRaster(ctrl, 20, 120)
+        ctrls.append(ctrl)
+        rasters.append(raster)
+        return Episode(Plant(neurobot, FAULTY, batch=2), ctrl, TaskPD(Gains()), 0.3, Q0,
+                       target=_ramp(neurobot.fk(np.zeros(3))), reference=AnalyticalController(neurobot),
+                       recorders=[raster])
+
+    (a, ea), (b, eb) = _both(episode)
+    _assert_same_logs(a, b, extra=("tau_ref",))
+    _assert_same_pd(ea.pd, eb.pd)
+    ca, cb = ctrls
+    np.testing.assert_array_equal(ca._S, cb._S)  # every neuron's state
+    np.testing.assert_array_equal(ca.spike_counts, cb.spike_counts)
+    np.testing.assert_array_equal(ca.last_spikes(), cb.last_spikes())
+    assert ca.transport_step == cb.transport_step == 300 * ca.n_sub
+    np.testing.assert_array_equal(rasters[0].out, rasters[1].out)
+    assert rasters[0].out.sum() > 100 and not np.array_equal(a["tau"], a["tau_ref"])
+    # after the compiled run the controller goes on from where the loop left it
+    q, f = np.zeros((2, 3)), np.ones((2, 3))
+    np.testing.assert_array_equal(ca(q, f), cb(q, f))
+
+
+def test_layered_network_backends_equal(neurobot):
+    """A layered network's signals are relayed by the kernel, so the compiled loop feeds them."""
+    comp = _layered(LIF(), n=48)
+    ctrls = []
+
+    def episode():
+        ctrls.append(NeuralController(comp, batch=2, seed=3))
+        return Episode(Plant(neurobot, FAULTY, batch=2), ctrls[-1], TaskPD(Gains()), 0.2, Q0,
+                       target=_ramp(neurobot.fk(np.zeros(3))))
+
+    (a, _), (b, _) = _both(episode)
+    _assert_same_logs(a, b)
+    np.testing.assert_array_equal(ctrls[0].spike_counts, ctrls[1].spike_counts)
+    assert np.all(ctrls[0]._u[:, 6] != 0.0)  # the signal reached the downstream pools' inputs
+
+
+def test_fr3_posture_and_host_damping_backends_equal():
+    robot = RobotModel.builtin("fr3")
+    prof = robot_profile(robot)
+    home = np.asarray(prof.home)
+    cfg = replace(prof.plant, sensor_fault_rate=0.01, fault_seed=2)
+
+    def episode():
+        terms = [PostureTask(robot, prof.posture), TaskDamping(robot, prof.gains.kv)]
+        pd = TaskPD(replace(prof.gains, kv=(0.0, 0.0, 0.0)))
+        return Episode(Plant(robot, cfg), AnalyticalController(robot), pd, 0.25, home,
+                       target=_ramp(robot.fk(home), T=0.2), host=terms, reference=AnalyticalController(robot))
+
+    (a, ea), (b, eb) = _both(episode)
+    _assert_same_logs(a, b, extra=("tau_ref", "tau_ctrl"))
+    _assert_same_pd(ea.pd, eb.pd)
+    assert np.abs(a["tau"] - a["tau_ctrl"]).max() > 0.1  # the host terms acted
+    assert np.linalg.norm(a["x"][-1, 0] - a["x_des"][-1, 0]) < np.linalg.norm(a["x_des"][-1, 0] - a["x"][0, 0])
+
+
+def test_blind_robot_stops_both_backends_at_the_same_step(neurobot):
+    cfg = replace(PlantConfig(), sensor_fault_rate=1.0)
+    (a, _), (b, _) = _both(lambda: _analytical_episode(neurobot, cfg=cfg))
+    _assert_same_logs(a, b, extra=("tau_ref",))
+    assert len(a["t"]) == MAX_FAULT_RUN + 1
+    assert float(a["stopped_at_s"]) == float(b["stopped_at_s"])
+    assert str(a["stop_reason"]) == str(b["stop_reason"])
+    assert "unreadable for 50 consecutive readings" in str(b["stop_reason"])
+
+
+def test_divergence_guard_stops_both_backends_with_the_same_reason(neurobot):
+    # a PD 100x too stiff, undamped, without the torque limit, on a target 0.24 m away: a joint
+    # passes the guard's speed bound within ~10 ms
+    wild = Gains(kp=(8000.0,) * 3, kv=(0.0,) * 3, force_limit=1e6)
+    cfg = replace(PlantConfig(), torque_limit_on=False)
+
+    def episode():
+        ep = _analytical_episode(neurobot, cfg=cfg, pd=TaskPD(wild), duration=1.0)
+        ep.target = _ramp(neurobot.fk(np.zeros(3)), d=(0.2, -0.1, 0.1), T=0.05)
+        return ep
+
+    (a, _), (b, _) = _both(episode)
+    assert "stop_reason" in a and "past the 15/s bound" in str(a["stop_reason"])
+    _assert_same_logs(a, b, extra=("tau_ref",))
+    assert str(a["stop_reason"]) == str(b["stop_reason"])
+    assert float(a["stopped_at_s"]) == float(b["stopped_at_s"]) < 0.1
+
+
+class _Bias:
+    """A user's host term: a constant torque, no compiled implementation."""
+
+    def __call__(self, q, qdot, f=None):
+        return np.full_like(np.atleast_2d(q), 0.01)
+
+
+def test_components_without_compiled_form_fall_back_or_raise(neurobot):
+    ep = lambda **kw: Episode(Plant(neurobot), AnalyticalController(neurobot), TaskPD(Gains()), 0.05,  # noqa: E731
+                              np.zeros(3), target=_ramp(neurobot.fk(np.zeros(3))), **kw)
+    assert engine.backend_for(ep()) == ("compiled", "")
+    seen = []
+    cases = {"host term _Bias": dict(host=[_Bias()]), "on_step hooks": dict(hooks=[seen.append]),
+             "online": dict(target_online=lambda k, t, plant: plant.robot.fk(np.zeros(3)))}
+    for words, kw in cases.items():
+        log = engine.run(ep(**kw))  # auto
+        assert str(log["backend"]) == "python" and words in str(log["python_because"])
+        assert len(log["t"]) == 50
+        with pytest.raises(NotCompiled, match=words):
+            engine.run(ep(**kw), backend="compiled")
+    assert seen == list(range(50))  # the hook ran on the Python backend, once per step
+
+    class Mine:
+        def __call__(self, q, f):
+            return np.zeros_like(q)
+
+        def reset(self):
+            pass
+
+    with pytest.raises(NotCompiled, match="controller Mine"):
+        engine.run(Episode(Plant(neurobot), Mine(), TaskPD(Gains()), 0.05, np.zeros(3),
+                           target=_ramp(neurobot.fk(np.zeros(3)))), backend="compiled")
+    with pytest.raises(ValueError, match="backend 'numba'"):
+        engine.run(ep(), backend="numba")
+    with pytest.raises(ValueError, match="needs a target"):
+        Episode(Plant(neurobot), AnalyticalController(neurobot), TaskPD(Gains()), 0.05, np.zeros(3))
+    with pytest.raises(ValueError, match="duration"):
+        ep_bad = dict(target=_ramp(neurobot.fk(np.zeros(3))))
+        Episode(Plant(neurobot), AnalyticalController(neurobot), TaskPD(Gains()), -1.0, np.zeros(3), **ep_bad)
+
+
+def test_physics_vs_loop_times_both_sides(neurobot):
+    from spikeosc.engine.timing import physics_vs_loop
+
+    r = physics_vs_loop(neurobot, PlantConfig(), sim_s=0.2, repeats=2)
+    assert r["substeps"] == 400 and r["physics_s"] > 0 and r["loop_s"] > 0
+    assert r["ratio"] == pytest.approx(r["loop_s"] / r["physics_s"])
+    # the loop steps the same physics and more, and it is not slower than the Python loop's
+    # ~100 us per step of host overhead (a 2-core machine under load gives noisy medians)
+    assert 1.0 < r["ratio"] < 20.0
