@@ -118,10 +118,10 @@ def test_pinned_run_is_bit_for_bit(case):
     assert _run(_comp(which), **kw) == PINNED[case]
 
 
-def _fastloop_digest(model):
+def _engine_digest(model):
+    from spikeosc import engine
     from spikeosc.control.osc import Gains, TaskPD
     from spikeosc.robots.model import RobotModel
-    from spikeosc.sim.fastloop import FastLoop
     from spikeosc.sim.plant import Plant, PlantConfig
 
     robot = RobotModel.builtin("neurobot")
@@ -130,7 +130,8 @@ def _fastloop_digest(model):
     plant = Plant(robot, PlantConfig(), batch=2)
     x0 = robot.fk(np.zeros(robot.n))
     target = lambda t: x0 + np.array([0.03, -0.02, 0.04]) * np.minimum(t, 0.1)[:, None] / 0.1  # noqa: E731
-    log = FastLoop(plant, ctrl, TaskPD(Gains())).run(target, 0.1, np.deg2rad([5.0, -4.0, 6.0]))
+    ep = engine.Episode(plant, ctrl, TaskPD(Gains()), 0.1, np.deg2rad([5.0, -4.0, 6.0]), target=target)
+    log = engine.run(ep, backend="compiled")
     h = hashlib.sha256()
     for key in ("q", "f", "tau"):
         h.update(np.ascontiguousarray(log[key]).tobytes())
@@ -139,15 +140,19 @@ def _fastloop_digest(model):
     return h.hexdigest()[:24]
 
 
-FASTLOOP_PINNED = {
-    'lif': '855411b234f0352f3b268864',
-    'qif': 'fb480ce884b0fe928b9c2754',
+# The closed loop on the compiled engine (tests/test_engine.py: the Python backend gives the
+# same). Regenerated when the plant's motor response and friction moved from NumPy's SIMD
+# pow/exp to the compiled functions of sim/physics.py that both backends call (issue 13): the
+# old loop and run_loop differed in the last bit there, so the old pins held neither exactly.
+ENGINE_PINNED = {
+    'lif': '64fae6c2fd7569916afd4af9',
+    'qif': 'dc47dd4237b1b13d2201c0a8',
 }
 
 
 @pytest.mark.parametrize("model", ["lif", "qif"])
-def test_pinned_fast_loop_is_bit_for_bit(model):
-    assert _fastloop_digest(model) == FASTLOOP_PINNED[model]
+def test_pinned_closed_loop_is_bit_for_bit(model):
+    assert _engine_digest(model) == ENGINE_PINNED[model]
 
 
 def _tuning_digest(which):
@@ -198,9 +203,9 @@ if __name__ == "__main__":
         which, kw = CASES[case]
         print(f"    {case!r}: {_run(_comp(which), **kw)!r},")
     print("}")
-    print("FASTLOOP_PINNED = {")
+    print("ENGINE_PINNED = {")
     for model in ("lif", "qif"):
-        print(f"    {model!r}: {_fastloop_digest(model)!r},")
+        print(f"    {model!r}: {_engine_digest(model)!r},")
     print("}")
     print("TUNING_PINNED =", {w: _tuning_digest(w) for w in sorted(TUNING_PINNED)})
     print("BUILD_PINNED =", {n: _build_digest(n) for n in sorted(BUILD_PINNED)})

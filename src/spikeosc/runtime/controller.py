@@ -327,8 +327,9 @@ class NeuralController:
         return int(self._net.k)
 
     def advanced(self, periods: int) -> None:
-        """Record that an outside loop (`spikeosc.sim.fastloop`) ran `periods` control periods
-        on `network` through `kernels.robot_period`, starting at `transport_step`."""
+        """Record that an outside loop (the engine's compiled backend, `spikeosc.engine.compiled`)
+        ran `periods` control periods on `network` through `kernels.period_of_groups`, starting
+        at `transport_step`."""
         self._k += periods * self.n_sub
         self._net.k = self._net.k + periods * self.n_sub
         self.steps += periods
