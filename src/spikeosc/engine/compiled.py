@@ -50,14 +50,14 @@ def _tuple(name: str, fields: str) -> type:
 
 
 # The episode as data, a few named groups (fields documented where they are filled, `_groups`).
-Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr A AT Ainv AinvT site nv nq nu "
+Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr act A AT Ainv AinvT site nv nq nu "
                   "gear substeps want_g want_m")
 PlantParams = _tuple("PlantParams", "limit_on limit motor_on tau_lin friction_on any_delta delta "
                                     "v_scale quantize_on res filter_on alpha period fault_on fault_u")
 Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref")
 Guard = _tuple("Guard", "lo hi max_speed max_error max_fault_run")
-State = _tuple("State", "qm qd qd_est q_prev last_q last_qd run faults readings clipped clip_comp "
-                        "x ctrl_time counts stop")
+State = _tuple("State", "qm qd qd_est q_prev q_true qd_true last_q last_qd run faults readings "
+                        "clipped clip_comp x ctrl_time counts stop")
 Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref")
 Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
 
@@ -234,9 +234,9 @@ def _plant_step(mj, pl, st, k, b, tau, td):
     if mj.nu > 0:
         c = C.f64(p[C.CTRL], mj.nu)
         for i in range(n):
-            c[i] = td[i] / mj.gear[i]
+            c[mj.act[i]] = td[i] / mj.gear[i]
     else:
-        tq = np.dot(td, mj.A)
+        tq = physics.joint_force(mj.AT, td)
         for i in range(n):
             qf[mj.dof_adr[i]] = tq[i]
     if pl.friction_on and pl.any_delta:
@@ -248,11 +248,10 @@ def _plant_step(mj, pl, st, k, b, tau, td):
             qf[mj.dof_adr[i]] = extra[i] if mj.nu > 0 else tq[i] + extra[i]
     for s in range(mj.substeps):
         C.call_md(mj.fn[C.STEP], mj.m_plant, p[C.DATA])
-    pq = C.f64(p[C.QPOS], mj.nq)
-    q_true = physics.coordinates(mj.A, pq, mj.qpos_adr)
-    qdot_true = q_true
-    if not (pl.quantize_on or pl.filter_on):
-        qdot_true = physics.coordinates(mj.A, pv, mj.dof_adr)
+    # the true state (Plant.q, Plant.qdot): sensed now, read by the guard and the next step's log
+    q_true, qdot_true = st.q_true[b], st.qd_true[b]
+    q_true[:] = physics.coordinates(mj.A, C.f64(p[C.QPOS], mj.nq), mj.qpos_adr)
+    qdot_true[:] = physics.coordinates(mj.A, pv, mj.dof_adr)
     physics.sense(q_true, qdot_true, pl.quantize_on, pl.res, pl.filter_on, pl.alpha, pl.period,
                   st.q_prev[b], st.qd_est[b], st.qm[b])
     for i in range(n):
@@ -272,9 +271,7 @@ def _state_bad(mj, guard, st, x_des_k):
         if C.i32(mj.plant[b, C.WARN_BADQACC], 1)[0] > 0:
             return True
     for b in range(B):
-        p = mj.plant[b]
-        q = physics.coordinates(mj.A, C.f64(p[C.QPOS], mj.nq), mj.qpos_adr)
-        qd = physics.coordinates(mj.A, C.f64(p[C.QVEL], mj.nv), mj.dof_adr)
+        q, qd = st.q_true[b], st.qd_true[b]
         for i in range(n):
             if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
                 return True
@@ -343,7 +340,8 @@ def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, re
                 tau[b, i] = part[i]
                 log.tau[k, b, i] = part[i]
                 log.q_meas[k, b, i] = st.qm[b, i]
-            log.q[k, b] = physics.coordinates(mj.A, C.f64(mj.plant[b, C.QPOS], mj.nq), mj.qpos_adr)
+            for i in range(n):
+                log.q[k, b, i] = st.q_true[b, i]
             _site_x(mj, log.q[k, b], log.x[k, b])
             if task.has_ref:
                 controller_torque(ref, b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
@@ -465,7 +463,9 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
     Ainv = np.ascontiguousarray(robot.Ainv, dtype=float)
     mj = Mj(C.FN, m._address, robot.model._address, C.addresses(plant.data), C.addresses([host_data]),
             np.ascontiguousarray(robot.qpos_adr, dtype=np.int64),
-            np.ascontiguousarray(robot.dof_adr, dtype=np.int64), A, np.ascontiguousarray(A.T), Ainv,
+            np.ascontiguousarray(robot.dof_adr, dtype=np.int64),
+            np.ascontiguousarray(robot.actuator_ids if m.nu else np.arange(n), dtype=np.int64),
+            A, np.ascontiguousarray(A.T), Ainv,
             np.ascontiguousarray(Ainv.T), int(robot.site_id), int(m.nv), int(m.nq), int(m.nu),
             np.ascontiguousarray(m.actuator_gear[robot.actuator_ids, 0] if m.nu else np.ones(n), dtype=float),
             int(plant.substeps), bool(want_g), bool(want_m))
@@ -489,7 +489,7 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
                   float(guard_obj.MAX_SPEED), float(guard_obj.MAX_ERROR), int(MAX_FAULT_RUN))
     qm = np.ascontiguousarray(meas.q, dtype=float)
     qd = np.ascontiguousarray(meas.qdot, dtype=float)
-    st = State(qm, qd, plant.qdot_est, plant.q_meas_prev, qm.copy(), qd.copy(),
+    st = State(qm, qd, plant.qdot_est, plant.q_meas_prev, plant.q, plant.qdot, qm.copy(), qd.copy(),
                np.zeros((B, n), dtype=np.int64), np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64),
                np.zeros(B, dtype=np.int64), np.zeros((B, 3), dtype=np.int64), np.zeros((B, 3)),
                np.zeros(1), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64))

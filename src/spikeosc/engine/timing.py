@@ -4,10 +4,13 @@
   1. builds one plant with the given settings (its configured MuJoCo model: damping, friction,
      actuators, timestep) and a hold-still analytical episode on the compiled backend;
   2. runs both once to compile and warm the caches;
-  3. alternates, `repeats` times: MuJoCo physics alone (`mj_step` for the same number of
-     substeps, from the same start, in one C call: no controller, no sensing, no logging) and
-     the episode (host kinematics, f*, Gamma = J^T f* + Gamma_g, the plant's motor response,
-     friction and sensing, the log), each timed with perf_counter;
+  3. alternates, `repeats` times: MuJoCo physics alone and the episode, each timed with
+     perf_counter. Physics alone replays the episode's own torque commands (so MuJoCo meets the
+     same states, joint limits and constraints as in the loop) from the same start: per control
+     step the command into ctrl (or qfrc_applied), then the substeps of mj_step, in one compiled
+     call (`replay`): no host kinematics, controller, motor model, friction term, sensing or
+     log. The episode is everything: host kinematics, f*, Gamma = J^T f* + Gamma_g, the plant's
+     motor response, friction and sensing, the guard, the log;
   4. returns the medians and loop / physics (issue 13's target: <= 1.3).
 Alternating the two keeps a loaded machine's slow spells from landing on one side only.
 """
@@ -16,8 +19,28 @@ from __future__ import annotations
 
 import time
 
-import mujoco
+import numba
 import numpy as np
+
+from spikeosc.engine import mujoco_c as C
+
+
+@numba.njit(cache=True, nogil=True)
+def replay(fn, m, d, ctrl_addr, qfrc_addr, nu, nv, act, gear, dof_adr, AT, tau, substeps):
+    """MuJoCo alone: each control step's torques tau[k] (n,) into ctrl (act, / gear) or, without
+    actuators, A^T tau into qfrc_applied (dof_adr); then `substeps` mj_step calls."""
+    for k in range(tau.shape[0]):
+        if nu > 0:
+            c = C.f64(ctrl_addr, nu)
+            for i in range(act.shape[0]):
+                c[act[i]] = tau[k, i] / gear[i]
+        else:
+            qf = C.f64(qfrc_addr, nv)
+            t = np.dot(AT, tau[k])
+            for i in range(dof_adr.shape[0]):
+                qf[dof_adr[i]] = t[i]
+        for s in range(substeps):
+            C.call_md(fn[C.STEP], m, d)
 
 
 def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int = 5) -> dict:
@@ -42,11 +65,20 @@ def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int =
         return Episode(plant, AnalyticalController(robot), TaskPD(Gains()), duration, q0,
                        target=lambda t: np.broadcast_to(x0, (len(t), 3)))
 
+    n, m = robot.n, plant.model
+    act = np.ascontiguousarray(robot.actuator_ids if m.nu else np.arange(n), dtype=np.int64)
+    gear = np.ascontiguousarray(m.actuator_gear[act, 0] if m.nu else np.ones(n), dtype=float)
+    AT = np.ascontiguousarray(np.asarray(robot.A, dtype=float).T)
+    dof_adr = np.ascontiguousarray(robot.dof_adr, dtype=np.int64)
+    tau = np.zeros((steps, n))
+
     def physics() -> float:
         plant.reset(q0)
         d = plant.data[0]
+        d.qfrc_applied[:] = 0.0  # no friction term left over from the loop
         t0 = time.perf_counter()
-        mujoco.mj_step(plant.model, d, substeps)
+        replay(C.FN, m._address, d._address, d.ctrl.ctypes.data, d.qfrc_applied.ctypes.data, int(m.nu),
+               int(m.nv), act, gear, dof_adr, AT, tau, int(plant.substeps))
         return time.perf_counter() - t0
 
     def loop() -> float:
@@ -56,9 +88,10 @@ def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int =
         wall = time.perf_counter() - t0
         if "stop_reason" in log:
             raise RuntimeError(f"the timing episode stopped: {log['stop_reason']}")
+        tau[:] = log["tau"][:, 0]  # what physics alone replays
         return wall
 
-    run(episode(0.02), backend="compiled")  # compile (or load from the disk cache)
+    loop()  # compile (or load from the disk cache); its torques are the replay's
     physics()
     phys, lp = [], []
     for _ in range(int(repeats)):

@@ -9,7 +9,7 @@ few per cent of arguments), the same BLAS products for the coordinate maps.
 Per robot and control period, in the order the plant applies them:
   1. `delivered_torque`: the torque limit, then the motor's response (linear beyond tau_lin,
      attenuated below by h(u) = 2u^2 - u^3, u = |tau| / tau_lin);
-  2. `asymmetric_friction`: the direction-dependent part of Coulomb friction as a generalized
+  2. `joint_force` (a robot without MuJoCo actuators) and `asymmetric_friction`: the direction-dependent part of Coulomb friction as a generalized
      force, -(F+ - F-)/2 (1 - exp(-|v| / v_scale)), mapped from q to MuJoCo's dofs;
   3. (MuJoCo steps the physics)
   4. `coordinates`: the true q (or qdot) from MuJoCo's qpos (qvel) through the transmission map A;
@@ -61,6 +61,13 @@ def motor_response_array(tau, tau_lin):
     for i in range(flat.shape[0]):
         out[i] = motor_response(flat[i], tau_lin)
     return out.reshape(tau.shape)
+
+
+@numba.njit(cache=True, nogil=True)
+def joint_force(AT, tau):
+    """The generalized force on the robot's dofs (n,) of coordinate torques tau: A^T tau (AT is
+    A.T, contiguous), for a robot driven through qfrc_applied (no MuJoCo actuators)."""
+    return np.dot(AT, tau)
 
 
 @numba.njit(cache=True, nogil=True)

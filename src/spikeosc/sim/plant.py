@@ -237,7 +237,7 @@ class Plant:
         tau = self.delivered_torque(tau_cmd)
         A, cfg, m = self.robot.A, self.config, self.model
         dof = self.robot.dof_adr
-        qfrc_act = None if m.nu else self.robot.tau_to_qfrc(tau)
+        qfrc_act = None if m.nu else [physics.joint_force(self._AT, tau[b]) for b in range(self.batch)]
         act = self.robot.actuator_ids
         gear = m.actuator_gear[act, 0] if m.nu else None
         for b, d in enumerate(self.data):
