@@ -40,8 +40,46 @@ class Gains:
         return asdict(self)
 
 
+@numba.njit(cache=True, nogil=True)
+def task_velocity(J, dq, xdot):
+    """xdot = J dq for one robot (J (3, n)), summed over joints in order."""
+    for i in range(3):
+        v = 0.0
+        for j in range(dq.shape[0]):
+            v += J[i, j] * dq[j]
+        xdot[i] = v
+
+
+@numba.njit(cache=True, nogil=True)
+def pd_force(x, xdot, x_des, v_des, kp, kv, force_limit, f):
+    """f = clip(kp (x_des - x) - kv (xdot - v_des), +-force_limit) for one robot (paper eq. 4
+    with v_des = 0); returns the clipped axes as a bit mask (bit i: axis i).
+
+    The one implementation of the task PD law: `TaskPD` (the Python backend), the engine's
+    compiled backend and the real-time driver (`task_force`) call it."""
+    mask = 0
+    for i in range(3):
+        fi = kp[i] * (x_des[i] - x[i]) - kv[i] * (xdot[i] - v_des[i])
+        if fi > force_limit:
+            fi = force_limit
+            mask |= 1 << i
+        elif fi < -force_limit:
+            fi = -force_limit
+            mask |= 1 << i
+        f[i] = fi
+    return mask
+
+
+@numba.njit(cache=True, nogil=True)
+def task_force(x, J, dq, x_des, v_des, kp, kv, force_limit, xdot, f):
+    """xdot = J dq and f = `pd_force` for one robot; returns the clipped-axes bit mask."""
+    task_velocity(J, dq, xdot)
+    return pd_force(x, xdot, x_des, v_des, kp, kv, force_limit, f)
+
+
 class TaskPD:
-    """f* = kp (x_des - x) - kv xdot, clipped to |f_i| <= force_limit; clips are counted."""
+    """f* = kp (x_des - x) - kv xdot, clipped to |f_i| <= force_limit (`pd_force`); clips are
+    counted."""
 
     def __init__(self, gains: Gains):
         self.gains = gains
@@ -51,14 +89,31 @@ class TaskPD:
         self.clipped_steps = 0
         self.clipped_components = np.zeros(3, dtype=np.int64)
 
-    def __call__(self, x: np.ndarray, xdot: np.ndarray, x_des: np.ndarray) -> np.ndarray:
-        f = self.kp * (x_des - x) - self.kv * xdot
-        lim = self.gains.force_limit
-        over = np.abs(f) > lim
-        self.steps += f.shape[0] if f.ndim > 1 else 1
-        self.clipped_steps += int(np.count_nonzero(over.any(axis=-1)))
-        self.clipped_components += over.reshape(-1, 3).sum(axis=0)
-        return np.clip(f, -lim, lim)
+    def __call__(self, x: np.ndarray, xdot: np.ndarray, x_des: np.ndarray,
+                 v_des: np.ndarray | None = None) -> np.ndarray:
+        """f* for (B, 3) or (3,) x and xdot (x_des, v_des broadcast to them)."""
+        x = np.asarray(x, dtype=float)
+        single = x.ndim == 1
+        x2 = np.atleast_2d(x)
+        xd2 = np.ascontiguousarray(np.broadcast_to(np.asarray(xdot, dtype=float), x2.shape))
+        des = np.ascontiguousarray(np.broadcast_to(np.asarray(x_des, dtype=float), x2.shape))
+        vd = np.zeros_like(x2) if v_des is None else np.ascontiguousarray(
+            np.broadcast_to(np.asarray(v_des, dtype=float), x2.shape))
+        x2 = np.ascontiguousarray(x2)
+        f = np.empty_like(x2)
+        lim = float(self.gains.force_limit)
+        for b in range(x2.shape[0]):
+            self.count(pd_force(x2[b], xd2[b], des[b], vd[b], self.kp, self.kv, lim, f[b]))
+        return f[0] if single else f
+
+    def count(self, mask: int) -> None:
+        """Count one robot's control step with clipped-axes bit mask `mask` (`pd_force`)."""
+        self.steps += 1
+        if mask:
+            self.clipped_steps += 1
+            for i in range(3):
+                if mask >> i & 1:
+                    self.clipped_components[i] += 1
 
     @property
     def clip_fraction(self) -> float:
@@ -69,20 +124,25 @@ class TaskPD:
 def analytical_torque(J, G, f, out):
     """Gamma = J^T f + Gamma_g for one robot into out: `AnalyticalController`'s law, called by it
     and by the engine's compiled backend."""
-    t = np.dot(np.ascontiguousarray(J.T), f)
-    for i in range(out.shape[0]):
-        out[i] = t[i] + G[i]
+    for j in range(out.shape[0]):
+        t = 0.0
+        for i in range(3):
+            t += J[i, j] * f[i]
+        out[j] = t + G[j]
 
 
 @numba.njit(cache=True, nogil=True)
 def damping_torque(J, qdot, kv, out):
     """tau = -J^T kv J qdot for one robot into out: `TaskDamping`'s law."""
-    v = np.dot(J, qdot)
+    v = np.empty(3)
+    task_velocity(J, qdot, v)
     for i in range(3):
         v[i] = kv[i] * v[i]
-    t = np.dot(np.ascontiguousarray(J.T), v)
-    for i in range(out.shape[0]):
-        out[i] = -t[i]
+    for j in range(out.shape[0]):
+        t = 0.0
+        for i in range(3):
+            t += J[i, j] * v[i]
+        out[j] = -t
 
 
 # What the engine's compiled backend needs of TaskDamping and of AnalyticalController; it calls

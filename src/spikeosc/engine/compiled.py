@@ -17,7 +17,8 @@ One control step k, for the B robots (the order of `run_loop`):
   1. screen the readings (`physics.screen_readings`); stop if one coordinate was unreadable for
      more than MAX_FAULT_RUN steps in a row;
   2. per robot: host kinematics at the measured q (x, J, and Gamma_g or M where a component needs
-     them), xdot = J qdot, f* = clip(kp (x_des - x) - kv xdot), the controller's torque (timed),
+     them), xdot = J qdot and f* (`control.osc.task_force`, TaskPD's law), the controller's
+     torque (timed),
      the host terms' torques added, the reference torque, the log;
   3. the recorders; stop on a non-finite command;
   4. per robot: the plant (delivered torque, asymmetric friction, MuJoCo substeps, sensing,
@@ -36,7 +37,8 @@ import numpy as np
 from numba.extending import overload
 
 from spikeosc.control.nullspace import PostureParams, posture_torque
-from spikeosc.control.osc import AnalyticalParams, DampingParams, analytical_torque, damping_torque
+from spikeosc.control.osc import (AnalyticalParams, DampingParams, analytical_torque, damping_torque,
+                                  task_force)
 from spikeosc.engine import mujoco_c as C
 from spikeosc.engine.recorders import RasterParams
 from spikeosc.runtime import kernels
@@ -250,8 +252,8 @@ def _plant_step(mj, pl, st, k, b, tau, td):
         C.call_md(mj.fn[C.STEP], mj.m_plant, p[C.DATA])
     # the true state (Plant.q, Plant.qdot): sensed now, read by the guard and the next step's log
     q_true, qdot_true = st.q_true[b], st.qd_true[b]
-    q_true[:] = physics.coordinates(mj.A, C.f64(p[C.QPOS], mj.nq), mj.qpos_adr)
-    qdot_true[:] = physics.coordinates(mj.A, pv, mj.dof_adr)
+    physics.coordinates_into(mj.A, C.f64(p[C.QPOS], mj.nq), mj.qpos_adr, q_true)
+    physics.coordinates_into(mj.A, pv, mj.dof_adr, qdot_true)
     physics.sense(q_true, qdot_true, pl.quantize_on, pl.res, pl.filter_on, pl.alpha, pl.period,
                   st.q_prev[b], st.qd_est[b], st.qm[b])
     for i in range(n):
@@ -303,6 +305,8 @@ def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, re
     acc = np.empty(n)
     td = np.empty(n)
     ts = np.zeros(2, dtype=np.int64)
+    xdot = np.empty(3)
+    zero3 = np.zeros(3)
     for k in range(k_begin, k_end):
         worst = physics.screen_readings(st.qm, st.qd, st.last_q, st.last_qd, st.run, st.faults,
                                         st.readings)
@@ -314,18 +318,14 @@ def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, re
             _host(mj, st.qm[b], xb, J, G, M, jacp, full, bias)
             for i in range(3):
                 st.x[b, i] = xb[i]
-            xdot = np.dot(J, st.qd[b])
-            over = False
             fb = log.f[k, b]
-            for i in range(3):
-                fi = task.kp[i] * (task.x_des[k, i] - xb[i]) - task.kv[i] * xdot[i]
-                if abs(fi) > task.force_limit:
-                    over = True
-                    st.clip_comp[b, i] += 1
-                    fi = task.force_limit if fi > 0 else -task.force_limit
-                fb[i] = fi
-            if over:
+            mask = task_force(xb, J, st.qd[b], task.x_des[k], zero3, task.kp, task.kv,
+                              task.force_limit, xdot, fb)
+            if mask:
                 st.clipped[b] += 1
+                for i in range(3):
+                    if mask >> i & 1:
+                        st.clip_comp[b, i] += 1
             t0 = C.now(mj.fn, ts)
             controller_torque(ctrl, b, k_net, st.qm[b], fb, J, G, part)
             st.ctrl_time[0] += C.now(mj.fn, ts) - t0

@@ -19,7 +19,8 @@ is sent as it is (plus the null-space term); a network with gravity on a Franka 
 gravity error (its G minus the model's).
 
 tau_null is the profile's posture PD projected into the dynamically consistent null space of J
-(`posture_torque`, the same law as `spikeosc.control.nullspace.PostureTask`), on the host.
+(`spikeosc.control.nullspace.posture_torque`, the law `PostureTask` runs), on the host; f* is
+`spikeosc.control.osc.task_force`, the law `TaskPD` runs.
 
 Every way out of the loop is a `Stop` with a code (`stopped_by`) and a one-line reason; the
 driver then calls `link.stop(reason)` (the protocol's proper finish) and returns the log up to that
@@ -51,6 +52,7 @@ import numba
 import numpy as np
 
 from spikeosc.control.nullspace import posture_torque
+from spikeosc.control.osc import task_force
 from spikeosc.links.base import Link, LinkState, one_line
 from spikeosc.robots.model import RobotModel
 
@@ -109,28 +111,6 @@ class Stop(Exception):
 
 
 # ------------------------------------------------------------------------------ compiled kernels
-@numba.njit(cache=True, nogil=True)
-def task_force(x, J, dq, x_des, v_des, kp, kv, force_limit, xdot, f):
-    """f = clip(kp (x_des - x) - kv (J dq - v_des)); fills xdot and f, returns the number of
-    clipped axes. v_des = 0 is the paper's law (eq. 4)."""
-    clipped = 0
-    n = dq.shape[0]
-    for i in range(3):
-        v = 0.0
-        for j in range(n):
-            v += J[i, j] * dq[j]
-        xdot[i] = v
-        fi = kp[i] * (x_des[i] - x[i]) - kv[i] * (v - v_des[i])
-        if fi > force_limit:
-            fi = force_limit
-            clipped += 1
-        elif fi < -force_limit:
-            fi = -force_limit
-            clipped += 1
-        f[i] = fi
-    return clipped
-
-
 @numba.njit(cache=True, nogil=True)
 def limit_torque(tau_des, tau_prev, max_step, g, tau_limit, out):
     """Rate-limit the command's non-gravity part, then add g and clip the sum to +-tau_limit.
@@ -360,7 +340,7 @@ def drive(
                            f"{box.ravel().tolist()}")
             xd = x_des[idx]
             vd = zero3 if v_des is None else v_des[idx]
-            clipped += task_force(x, J, s.dq, xd, vd, kp, kv, cfg.force_limit, xdot, f2[0])
+            clipped += bin(task_force(x, J, s.dq, xd, vd, kp, kv, cfg.force_limit, xdot, f2[0])).count("1")
             q2[0] = s.q
             t_c = perf()
             try:

@@ -15,7 +15,7 @@ import time
 import mujoco
 import numpy as np
 
-from spikeosc.control.osc import TaskPD
+from spikeosc.control.osc import TaskPD, task_velocity
 from spikeosc.sim import physics
 from spikeosc.sim.plant import Plant
 
@@ -118,14 +118,14 @@ def run_loop(
         for b in range(B):
             xb, J, _ = robot.task_terms(meas.q[b])
             x[b] = xb
-            xdot[b] = J @ meas.qdot[b]
+            task_velocity(J, meas.qdot[b], xdot[b])
         if target_online is None:
             f = pd(x, xdot, x_des[k])
         else:
             want = target_online(k, t[k], plant)
             if isinstance(want, tuple):
                 xd_k, vd_k = (np.broadcast_to(np.asarray(a, dtype=float), (B, 3)) for a in want)
-                f = pd(x, xdot - vd_k, xd_k)
+                f = pd(x, xdot, xd_k, vd_k)
             else:
                 xd_k = np.broadcast_to(np.asarray(want, dtype=float), (B, 3))
                 f = pd(x, xdot, xd_k)

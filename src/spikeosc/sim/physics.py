@@ -4,7 +4,8 @@
 (`spikeosc.engine.compiled`, inside one Numba call per chunk of steps) call these same
 functions, so the two backends run the same arithmetic: the same libm pow/exp for the motor
 response and the asymmetric friction (NumPy's SIMD loops differ from libm in the last bit for a
-few per cent of arguments), the same BLAS products for the coordinate maps.
+few per cent of arguments), the same in-order sums for the coordinate maps (`matvec`, no BLAS:
+a 3 x 3 product through BLAS costs ~0.2 us of call overhead in the compiled loop).
 
 Per robot and control period, in the order the plant applies them:
   1. `delivered_torque`: the torque limit, then the motor's response (linear beyond tau_lin,
@@ -64,10 +65,23 @@ def motor_response_array(tau, tau_lin):
 
 
 @numba.njit(cache=True, nogil=True)
+def matvec(M, v, out):
+    """out = M v, each row summed over its columns in order (no BLAS: the same bits wherever
+    it is called, inlined in the compiled loop or alone)."""
+    for i in range(M.shape[0]):
+        s = 0.0
+        for j in range(M.shape[1]):
+            s += M[i, j] * v[j]
+        out[i] = s
+
+
+@numba.njit(cache=True, nogil=True)
 def joint_force(AT, tau):
     """The generalized force on the robot's dofs (n,) of coordinate torques tau: A^T tau (AT is
     A.T, contiguous), for a robot driven through qfrc_applied (no MuJoCo actuators)."""
-    return np.dot(AT, tau)
+    out = np.empty(AT.shape[0])
+    matvec(AT, tau, out)
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -76,21 +90,32 @@ def asymmetric_friction(A, AT, qvel_dof, delta, v_scale):
 
     v = A qvel (the q velocities); w_i = -delta_i (1 - exp(-|v_i| / v_scale)), delta = (F+ - F-)/2;
     the force on the dofs is A^T w (AT is A.T, contiguous)."""
-    v = np.dot(A, qvel_dof)
-    w = np.empty(v.shape[0])
-    for i in range(v.shape[0]):
-        w[i] = -delta[i] * (1.0 - np.exp(-abs(v[i]) / v_scale))
-    return np.dot(AT, w)
+    n = A.shape[0]
+    v = np.empty(n)
+    matvec(A, qvel_dof, v)
+    for i in range(n):
+        v[i] = -delta[i] * (1.0 - np.exp(-abs(v[i]) / v_scale))
+    out = np.empty(n)
+    matvec(AT, v, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def coordinates_into(A, full, adr, out):
+    """out = A @ full[adr]: q from qpos (qpos_adr) or qdot from qvel (dof_adr) of one robot."""
+    for i in range(A.shape[0]):
+        s = 0.0
+        for j in range(adr.shape[0]):
+            s += A[i, j] * full[adr[j]]
+        out[i] = s
 
 
 @numba.njit(cache=True, nogil=True)
 def coordinates(A, full, adr):
-    """A @ full[adr]: q from qpos (qpos_adr) or qdot from qvel (dof_adr) of one robot."""
-    n = adr.shape[0]
-    sub = np.empty(n)
-    for i in range(n):
-        sub[i] = full[adr[i]]
-    return np.dot(A, sub)
+    """`coordinates_into` as a new array."""
+    out = np.empty(A.shape[0])
+    coordinates_into(A, full, adr, out)
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
