@@ -45,7 +45,8 @@ def replay(fn, m, d, ctrl_addr, qfrc_addr, nu, nv, act, gear, dof_adr, AT, tau, 
 
 def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int = 5) -> dict:
     """Median wall time of MuJoCo alone and of the compiled analytical loop for sim_s seconds of
-    one robot; {"physics_s", "loop_s", "ratio", "sim_s", "repeats", "substeps", "backend"}."""
+    one robot; {"physics_s", "loop_s", "ratio", "ratio_of_minima", "sim_s", "repeats", "substeps",
+    "backend"}."""
     from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
     from spikeosc.engine import Episode, run
     from spikeosc.sim.plant import Plant, PlantConfig
@@ -98,5 +99,7 @@ def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int =
         phys.append(physics())
         lp.append(loop())
     p, l = float(np.median(phys)), float(np.median(lp))
-    return {"physics_s": p, "loop_s": l, "ratio": l / p, "sim_s": float(sim_s),
+    # the fastest of each side too: on a loaded machine the minimum is the least disturbed run
+    return {"physics_s": p, "loop_s": l, "ratio": l / p, "ratio_of_minima": min(lp) / min(phys),
+            "sim_s": float(sim_s),
             "repeats": int(repeats), "substeps": int(substeps), "backend": "compiled"}
