@@ -115,13 +115,14 @@ def test_layered_network_backends_equal(neurobot):
     comp = _layered(LIF(), n=48)
     ctrls = []
 
-    def episode():
-        ctrls.append(NeuralController(comp, batch=2, seed=3))
+    def episode():  # the components of the test above: the same compiled loop, compiled once
+        ctrls.append(NeuralController(comp, batch=2, seed=3, record=True))
         return Episode(Plant(neurobot, FAULTY, batch=2), ctrls[-1], TaskPD(Gains()), 0.2, Q0,
-                       target=_ramp(neurobot.fk(np.zeros(3))))
+                       target=_ramp(neurobot.fk(np.zeros(3))), reference=AnalyticalController(neurobot),
+                       recorders=[SpikeRaster(ctrls[-1], 0, 10)])
 
     (a, _), (b, _) = _both(episode)
-    _assert_same_logs(a, b)
+    _assert_same_logs(a, b, extra=("tau_ref",))
     np.testing.assert_array_equal(ctrls[0].spike_counts, ctrls[1].spike_counts)
     assert np.all(ctrls[0]._u[:, 6] != 0.0)  # the signal reached the downstream pools' inputs
 
