@@ -1,8 +1,9 @@
 """How much the closed loop costs beside the physics it drives, measured side by side.
 
 `physics_vs_loop(robot, plant_config, sim_s)`:
-  1. builds one plant with the given settings (its configured MuJoCo model: damping, friction,
-     actuators, timestep) and a hold-still analytical episode on the compiled backend;
+  1. builds one plant with the robot profile's settings (its configured MuJoCo model: damping,
+     friction, actuators, timestep) and the analytical episode `reach` would run, holding the
+     profile's home posture, on the compiled backend;
   2. runs both once to compile and warm the caches;
   3. alternates, `repeats` times: MuJoCo physics alone and the episode, each timed with
      perf_counter. Physics alone replays the episode's own torque commands (so MuJoCo meets the
@@ -43,27 +44,38 @@ def replay(fn, m, d, ctrl_addr, qfrc_addr, nu, nv, act, gear, dof_adr, AT, tau, 
             C.call_md(fn[C.STEP], m, d)
 
 
-def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int = 5) -> dict:
+def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int = 5, profile=None) -> dict:
     """Median wall time of MuJoCo alone and of the compiled analytical loop for sim_s seconds of
-    one robot; {"physics_s", "loop_s", "ratio", "ratio_of_minima", "sim_s", "repeats", "substeps",
+    one robot holding its profile's home posture with its profile's gains, host terms (posture
+    task, damping on the host) and plant (`plant_config` overrides the plant);
+    {"physics_s", "loop_s", "ratio", "ratio_of_minima", "sim_s", "repeats", "substeps",
     "backend"}."""
-    from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
+    from dataclasses import replace
+
+    from spikeosc.control.nullspace import PostureTask
+    from spikeosc.control.osc import AnalyticalController, TaskDamping, TaskPD
     from spikeosc.engine import Episode, run
-    from spikeosc.sim.plant import Plant, PlantConfig
+    from spikeosc.robots.profile import robot_profile
+    from spikeosc.sim.plant import Plant
 
     if not (sim_s > 0 and np.isfinite(sim_s)):
         raise ValueError(f"sim_s {sim_s!r} is not a positive number of seconds")
     if int(repeats) < 1:
         raise ValueError(f"repeats {repeats!r}: need at least one")
-    cfg = PlantConfig() if plant_config is None else plant_config
-    q0 = np.zeros(robot.n)
+    prof = robot_profile(robot) if profile is None else profile
+    cfg = prof.plant if plant_config is None else plant_config
+    q0 = np.asarray(prof.home, dtype=float)
     x0 = robot.fk(q0)
     plant = Plant(robot, cfg)
     steps = int(round(sim_s / cfg.control_period))
     substeps = steps * plant.substeps
+    gains = replace(prof.gains, kv=(0.0, 0.0, 0.0)) if prof.damping_on_host else prof.gains
 
     def episode(duration):
-        return Episode(plant, AnalyticalController(robot), TaskPD(Gains()), duration, q0,
+        terms = [] if prof.posture is None else [PostureTask(robot, prof.posture)]
+        if prof.damping_on_host:
+            terms.append(TaskDamping(robot, prof.gains.kv))
+        return Episode(plant, AnalyticalController(robot), TaskPD(gains), duration, q0, host=terms,
                        target=lambda t: np.broadcast_to(x0, (len(t), 3)))
 
     n, m = robot.n, plant.model
