@@ -142,11 +142,12 @@ def _engine_digest(model):
 
 # The closed loop on the compiled engine (tests/test_engine.py: the Python backend gives the
 # same). Regenerated when the plant's motor response and friction moved from NumPy's SIMD
-# pow/exp to the compiled functions of sim/physics.py that both backends call (issue 13): the
-# old loop and run_loop differed in the last bit there, so the old pins held neither exactly.
+# pow/exp to the compiled functions of sim/physics.py that both backends call, and the coordinate
+# maps and J qdot from BLAS to in-order sums (issue 13): the old loop and run_loop differed in
+# the last bit there, so the old pins held neither exactly.
 ENGINE_PINNED = {
-    'lif': '64fae6c2fd7569916afd4af9',
-    'qif': 'dc47dd4237b1b13d2201c0a8',
+    'lif': '23ef167ce88d1abf51fd5f1d',
+    'qif': '17f2a95011063e4f7285b60a',
 }
 
 
