@@ -5,11 +5,15 @@ arithmetic. Here the same steps run in Numba and MuJoCo's C functions are called
 compiled code (`spikeosc.engine.mujoco_c`), so nothing returns to Python until a chunk ends
 (`progress_every` steps; the progress callback runs between chunks).
 
+The robots run one after another on one thread (threads over robots would need every
+component's named tuple flat: a Numba parfor does not take nested ones into its threads).
+
 Each component of the episode gives this backend a named tuple (`compiled_params()`, or the
 neural controller's `network`, a `kernels.Network`), and the compiled loop picks the law for it
 by its class (`controller_torque`, `host_torque`, `record` below: one line per component kind).
-The laws themselves are the ones the Python components call: `control.osc.analytical_torque`,
-`damping_torque`, `control.nullspace.posture_torque`, the network kernels, and the plant's
+The laws themselves are the ones the Python components call: `control.osc.task_force`,
+`analytical_torque`, `damping_torque`, `control.nullspace.posture_torque`, the network kernels,
+and the plant's
 `spikeosc.sim.physics`. So the two backends give the same numbers bit for bit wherever the host
 kinematics agree (tests/test_engine.py).
 
@@ -18,8 +22,8 @@ One control step k, for the B robots (the order of `run_loop`):
      more than MAX_FAULT_RUN steps in a row;
   2. per robot: host kinematics at the measured q (x, J, and Gamma_g or M where a component needs
      them), xdot = J qdot and f* (`control.osc.task_force`, TaskPD's law), the controller's
-     torque (timed),
-     the host terms' torques added, the reference torque, the log;
+     torque (timed), the host terms' torques added, the reference torque, the log (with the
+     true x, `RobotModel.fk` at the true q);
   3. the recorders; stop on a non-finite command;
   4. per robot: the plant (delivered torque, asymmetric friction, MuJoCo substeps, sensing,
      sensor faults from the plant's own random stream, drawn up front in its order);
