@@ -13,9 +13,8 @@ neural controller's `network`, a `kernels.Network`), and the compiled loop picks
 by its class (`controller_torque`, `host_torque`, `record` below: one line per component kind).
 The laws themselves are the ones the Python components call: `control.osc.task_force`,
 `analytical_torque`, `damping_torque`, `control.nullspace.posture_torque`, the network kernels,
-and the plant's
-`spikeosc.sim.physics`. So the two backends give the same numbers bit for bit wherever the host
-kinematics agree (tests/test_engine.py).
+and the plant's `spikeosc.sim.physics`. So the two backends give the same numbers bit for bit
+wherever the host kinematics agree (tests/test_engine.py).
 
 One control step k, for the B robots (the order of `run_loop`):
   1. screen the readings (`physics.screen_readings`); stop if one coordinate was unreadable for
