@@ -99,7 +99,7 @@ def main() -> None:
 
 def robustness(path: str) -> None:
     """Decoders fit at build time, scored on fresh held-out points measured other ways."""
-    from spikeosc.nef.compile import _lambdify, decode_error_pct
+    from spikeosc.nef.compile import pool_function, decode_error_pct
     from spikeosc.nef.compiled import CompiledController
     from spikeosc.nef.tuning import measured_rates, pool_drive
 
@@ -110,7 +110,7 @@ def robustness(path: str) -> None:
     rng = np.random.default_rng(99)
     for i, p in enumerate(c.pools):
         m = p.model()
-        f = _lambdify(p.domain, p.functions)
+        f = pool_function(p.domain, p.functions)
         S = rng.uniform(-1, 1, (300, p.dim))
         Y = f(p.unscale(S))
         U = pool_drive(m, p.encoders, S)

@@ -59,8 +59,14 @@ def _tables(res) -> list[Table]:
                       f"{r['us_per_step_min']:.1f}",
                       f"{r['us_per_step_min'] * 1e3 / (5 * r['n'] * r['B']):.2f}")
         ts.append(t)
+    if res.get("targets"):
+        t = Table(title="issue 13's speed targets (ratios of medians from this run)")
+        for c in ("what", "measured", "target", "met"):
+            t.add_column(c, justify="left" if c == "what" else "right")
+        for r in res["targets"]:
+            t.add_row(r["what"], f"{r['value']:.2f}", r["target"], "yes" if r["met"] else "no")
+        ts.append(t)
     return ts
-
 
 
 @app.command()

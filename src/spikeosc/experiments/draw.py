@@ -38,7 +38,8 @@ from spikeosc.experiments.io import write_json, write_npz
 from spikeosc.experiments.metrics import EpisodeParts, episode_metrics
 from spikeosc.robots.drawing_scene import (PenFriction, SceneConfig, SceneIds, pen_normal_force,
                                           scene_robot, write_scene)
-from spikeosc.sim.loop import Controller, run_loop
+from spikeosc import engine
+from spikeosc.sim.loop import Controller
 from spikeosc.sim.plant import Plant, PlantConfig
 
 CONTACT_THRESHOLD_N = 1e-3
@@ -288,8 +289,10 @@ def run_draw(
     rec = SceneRecorder(plant, tracker, disp, rest)
     pd = TaskPD(cfg.gains())
     t0 = time.perf_counter()
-    log = run_loop(plant, controller, pd, None, cfg.duration, q_start, reference=reference,
-                   on_progress=on_progress, on_step=rec, target_online=tracker)
+    # the online target and the shaker's hook run on the engine's Python backend
+    ep = engine.Episode(plant, controller, pd, cfg.duration, q_start, target_online=tracker,
+                        reference=reference, hooks=(rec,))
+    log = engine.run(ep, on_progress=on_progress)
     wall = time.perf_counter() - t0
     kept = len(log["t"])  # fewer than steps when the run was stopped (run_loop's guard)
     local = np.array([tracker.local(tk)[0] for tk in t[:kept]])

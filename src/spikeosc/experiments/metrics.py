@@ -121,6 +121,10 @@ def episode_metrics(log: dict[str, np.ndarray], task: dict, parts: EpisodeParts)
     m["real_time_factor"] = parts.sim_time_s / parts.wall_s  # 7
     m["controller_real_time_factor"] = parts.sim_time_s / max(float(log["controller_time_s"]), 1e-12)
     m["wall_time_s"] = parts.wall_s
+    if "backend" in log:  # which engine backend ran the episode, and why not the compiled one
+        m["engine_backend"] = str(log["backend"])
+        if "python_because" in log:
+            m["engine_python_because"] = str(log["python_because"])
     m["sim_time_s"] = parts.sim_time_s
     m["seed"] = parts.seed
     m["controller"] = parts.name

@@ -245,29 +245,6 @@ def make_runtime(compiled, opts: NeuralOptions, seed: int, record: bool = False,
                             **opts.runtime_kwargs())
 
 
-class SpikeRecorder:
-    """Collects (time, neuron) of every spike in a window of control steps, robot 0."""
-
-    def __init__(self, controller, k_start: int, k_stop: int):
-        self.ctrl = controller
-        self.k_start, self.k_stop = k_start, k_stop
-        self.times: list[np.ndarray] = []
-        self.neurons: list[np.ndarray] = []
-
-    def __call__(self, k: int) -> None:
-        if not (self.k_start <= k < self.k_stop):
-            return
-        raster = self.ctrl.last_spikes()[0]  # (n_sub, N)
-        sub, idx = np.nonzero(raster)
-        self.times.append((k + (sub + 1) / raster.shape[0]) * self.ctrl.control_period)
-        self.neurons.append(idx)
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        if not self.times:
-            return np.zeros(0), np.zeros(0, dtype=np.int64)
-        return np.concatenate(self.times), np.concatenate(self.neurons)
-
-
 def raster_figure(times, neurons, ctrl, log, window: tuple[float, float], out: Path) -> list[Path]:
     """Fig. 1B: spikes of every pool during one reach, the torques underneath."""
     import matplotlib.pyplot as plt
@@ -310,6 +287,7 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     reference for the torque error.
     """
     from spikeosc.control.osc import AnalyticalController
+    from spikeosc.engine import SpikeRaster
     from spikeosc.experiments.reach import run_reach, write_reach_outputs
     from spikeosc.robots.profile import robot_profile
 
@@ -324,10 +302,10 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     r = 1 if reach_cfg.n_reaches > 1 else 0
     k0 = int(round(r * seg / plant_cfg.control_period))
     k1 = int(round((r * seg + reach_cfg.reach_time) / plant_cfg.control_period))
-    rec = SpikeRecorder(ctrl, k0, k1)
+    rec = SpikeRaster(ctrl, k0, k1)
     result = run_reach(
         robot, ctrl, "neural", seed, reach=reach_cfg, plant=plant_cfg, profile=profile,
-        reference=AnalyticalController(robot), on_progress=on_progress, on_step=rec,
+        reference=AnalyticalController(robot), on_progress=on_progress, recorders=[rec],
         extra_params={"neural": opts.to_dict(), "controller_file": source,
                       "runtime": {"dt": ctrl.dt, "control_period": ctrl.control_period,
                                   "filter_tau": ctrl.filter_tau, "latency": ctrl.latency,

@@ -17,7 +17,8 @@ from spikeosc.experiments import figures
 from spikeosc.experiments.io import write_json, write_npz
 from spikeosc.experiments.metrics import EpisodeParts, episode_metrics, reach_metrics
 from spikeosc.robots.model import RobotModel
-from spikeosc.sim.loop import Controller, run_loop
+from spikeosc import engine
+from spikeosc.sim.loop import Controller
 from spikeosc.sim.plant import Plant, PlantConfig
 
 NON_IDEALITIES = {
@@ -67,11 +68,15 @@ def run_reach(
     posture=None,
     damping_on_host: bool = False,
     profile=None,
+    recorders=(),
+    backend: str = "auto",
 ) -> ReachResult:
     """Run the reaching task. Goals come from `np.random.default_rng(seed)`; the run is deterministic.
 
     `profile` (spikeosc.robots.profile.RobotProfile) supplies the gains, the posture task and
-    where the damping is computed, in place of those three arguments."""
+    where the damping is computed, in place of those three arguments. The episode runs on the
+    engine (`spikeosc.engine.run`): compiled unless a component has no compiled form (an on_step
+    hook, a Nengo controller), which `log["python_because"]` names."""
     if profile is not None:
         gains, posture, damping_on_host = profile.gains, profile.posture, profile.damping_on_host
     traj = make_reach_trajectory(robot, reach, np.random.default_rng(seed))
@@ -85,8 +90,10 @@ def run_reach(
         terms.append(TaskDamping(robot, gains.kv))
     pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
     t0 = time.perf_counter()
-    log = run_loop(p, controller, pd, traj, traj.duration, q_start, reference=reference,
-                   on_progress=on_progress, on_step=on_step, host=terms)
+    ep = engine.Episode(p, controller, pd, traj.duration, q_start, target=traj, host=terms,
+                        reference=reference, recorders=tuple(recorders),
+                        hooks=() if on_step is None else (on_step,))
+    log = engine.run(ep, backend=backend, on_progress=on_progress)
     wall = time.perf_counter() - t0
     m = episode_metrics(log, reach_metrics(log, traj),
                         EpisodeParts(controller=controller, pd=pd, name=controller_name, seed=seed,

@@ -280,10 +280,12 @@ def _neurobot_compiled(robot, neuron, cache, log):
     return src.compiled
 
 
-def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parallel=False):
+def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False):
+    """Median wall time of R closed-loop runs of sim_s on the engine's compiled backend (one
+    Numba call per run: MuJoCo, plant, host PD, network), B robots stepped together."""
+    from spikeosc import engine
     from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
     from spikeosc.runtime import NeuralController
-    from spikeosc.sim.fastloop import FastLoop
     from spikeosc.sim.plant import Plant
 
     x0 = robot.fk(np.zeros(robot.n))
@@ -291,12 +293,17 @@ def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parall
     target = lambda t: x0 + (goal - x0) * np.minimum(t, 0.5)[:, None] / 0.5  # noqa: E731
     ctrl = AnalyticalController(robot) if analytical else NeuralController(
         compiled, batch=B, dt=neuron_dt, seed=0)
-    fl = FastLoop(Plant(robot, batch=B), ctrl, TaskPD(Gains()), parallel=parallel)
-    fl.run(target, 0.02, np.zeros(robot.n))  # compile
+    plant = Plant(robot, batch=B)
+
+    def once(duration):
+        ep = engine.Episode(plant, ctrl, TaskPD(Gains()), duration, np.zeros(robot.n), target=target)
+        engine.run(ep, backend="compiled", progress_every=10**9)  # one Numba call
+
+    once(0.02)  # compile (or load Numba's cache)
     walls = []
     for _ in range(R):
         t0 = time.perf_counter()
-        fl.run(target, sim_s, np.zeros(robot.n))
+        once(sim_s)
         walls.append(time.perf_counter() - t0)
     w = _med(walls)
     return {"B": B, "us_per_robot_step": w / (sim_s * 1e3) / B * 1e6,
@@ -326,32 +333,29 @@ def bench_loop(quick, log, cache):
     rows.append({"loop": "run_loop (Python)", "controller": "analytical", "B": 1,
                  "real_time_factor": 0.3 / (time.perf_counter() - t0)})
     r = _loop_case(robot, None, None, 1, 1.0, R, analytical=True)
-    rows.append({"loop": "fastloop", "controller": "analytical", **r})
+    rows.append({"loop": "engine (compiled)", "controller": "analytical", **r})
     for neuron, dt in (("lif", 1e-3), ("lif", 5e-4), ("qif", 5e-4)):
         for B in ((1, 100) if quick else (1, 10, 100)):
             sim = 1.0 if B == 1 else (0.2 if quick else 0.5)
             rss0 = _rss_mb()
             r = _loop_case(robot, comp[neuron], dt, B, sim, R)
-            row = {"loop": "fastloop", "controller": f"neural {neuron}", "dt_ms": dt * 1e3, **r}
+            row = {"loop": "engine (compiled)", "controller": f"neural {neuron}", "dt_ms": dt * 1e3, **r}
             if B == 100:
                 row["rss_mb_per_robot"] = max(_rss_mb() - rss0, 0.0) / B
             rows.append(row)
             log(f"  loop {neuron} dt={dt*1e3:g} ms B={B}: {r['us_per_robot_step']:.1f} us/robot-step")
-        # both cores: threads over robots
-        r = _loop_case(robot, comp[neuron], dt, 100, 0.2 if quick else 0.5, R, parallel=True)
-        rows.append({"loop": "fastloop, 2 threads", "controller": f"neural {neuron}",
-                     "dt_ms": dt * 1e3, **r})
-        log(f"  loop {neuron} dt={dt*1e3:g} ms B=100 threaded: {r['robot_real_time_factor']:.0f} robots x RT")
-    # TODO(engine, lead at merge): the engine engineer's "analytical closed loop vs MuJoCo
-    # physics alone with the same plant settings" (issue 13 target: <= 1.3x the physics time)
-    # goes here, one row {"loop": ..., "controller": "analytical", "physics_only_ratio": ...}
-    # measured side by side with the analytical fastloop row above.
+    # issue 13: the analytical closed loop against MuJoCo alone replaying the loop's torques
+    from spikeosc.engine.timing import physics_vs_loop
+    pv = physics_vs_loop(robot, sim_s=1.0 if quick else 2.0, repeats=R)
+    rows.append({"loop": "engine (compiled) / MuJoCo alone", "controller": "analytical", "B": 1,
+                 "physics_only_ratio": pv["ratio"], "ratio_of_minima": pv["ratio_of_minima"],
+                 "physics_s": pv["physics_s"], "loop_s": pv["loop_s"],
+                 "real_time_factor": pv["sim_s"] / pv["loop_s"]})
+    log(f"  loop / physics alone: {pv['ratio']:.2f} (median of {R})")
     for row in rows:
         if "us_per_robot_step" in row:
             # robots one core keeps in real time, and two if the second core were free
             row["B_real_time_1core"] = 1e3 / row["us_per_robot_step"]
-            if "threads" in row["loop"]:
-                row["B_real_time_1core"] = None  # us_per_robot_step is wall over 2 threads
     return {"rows": rows, "load_avg": os.getloadavg(), "repeats": R}
 
 
@@ -444,6 +448,54 @@ def peer_failures(res: dict, brian2_modes: list[str]) -> list[str]:
     return bad
 
 
+def targets(res: dict) -> list[dict]:
+    """Issue 13's speed targets from the sections that ran, each a ratio of medians measured in
+    this run: {what, value, target, met}. A target whose sections did not run is left out."""
+    out = []
+
+    def row(what, value, target, ok):
+        if value is not None:
+            out.append({"what": what, "value": float(value), "target": target, "met": bool(ok(value))})
+
+    net = {(r.get("engine"), r.get("model"), r.get("decode")): r
+           for r in res.get("network", {}).get("rows", []) if "us_per_sim_ms" in r}
+    loop = res.get("loop", {}).get("rows", [])
+
+    def loop_row(controller, B, dt_ms=None):
+        for r in loop:
+            if (r["controller"] == controller and r.get("B") == B and r["loop"] == "engine (compiled)"
+                    and (dt_ms is None or r.get("dt_ms") == dt_ms)):
+                return r
+        return None
+
+    nengo = net.get(("nengo.Simulator", "lif", "float"))
+    qif1 = loop_row("neural qif", 1, 0.5)
+    if nengo and qif1:
+        row("closed loop, neural QIF 256 (dt 0.5 ms, plant, full signal path) x real time / Nengo's "
+            "network-only x real time", qif1["real_time_factor"] / nengo["real_time_factor"], ">= 10",
+            lambda v: v >= 10)
+    if nengo:
+        row("network alone, 5 x 256 LIF dt 1 ms: nengo.Simulator time / ours", nengo["ours_exact_speedup"],
+            ">= 20", lambda v: v >= 20)
+    b2 = net.get(("brian2 cpp_standalone", "lif", "float"))
+    if b2:
+        row("network alone: Brian2 cpp_standalone time / ours", b2["ours_exact_speedup"], ">= 1.5",
+            lambda v: v >= 1.5)
+    pv = [r for r in loop if "physics_only_ratio" in r]
+    if pv:
+        row("analytical closed loop time / MuJoCo alone (same plant, same torques)",
+            pv[0]["physics_only_ratio"], "<= 1.3", lambda v: v <= 1.3)
+    for controller, dt, goal in (("neural lif", 1.0, 150), ("neural qif", 0.5, 60)):
+        r = loop_row(controller, 100, dt)
+        if r and r.get("B_real_time_1core"):
+            row(f"Neurobots in real time on 2 cores, {controller[7:].upper()} (B = 100, dt {dt:g} ms; "
+                "2 x one core's)", 2 * r["B_real_time_1core"], f">= {goal}", lambda v, g=goal: v >= g)
+    for r in res.get("build", {}).get("rows", []):
+        if r["what"].startswith("build_neurobot(qif"):
+            row("build, 5 x 256 QIF, measured tuning [s]", r["s"], "<= 1.5", lambda v: v <= 1.5)
+    return out
+
+
 def run_sections(sections, quick: bool, log, brian2_modes, out: Path, *, keep_going: bool = False,
                  on_section=None) -> dict:
     """Run `sections` (of SECTIONS) in order; the result `spikeosc bench` writes to bench.json.
@@ -480,6 +532,7 @@ def run_sections(sections, quick: bool, log, brian2_modes, out: Path, *, keep_go
         res["errors"] = errors
     res["wall_s"] = time.perf_counter() - t0
     res["load_avg_end"] = os.getloadavg()
+    res["targets"] = targets(res)
     failures = peer_failures(res, brian2_modes)
     if failures:
         res["peer_failures"] = failures

@@ -29,7 +29,7 @@ import numpy as np
 # The Ensembles must get exactly the drive the runtime's kernel computes: share its helpers.
 from spikeosc.atomic import atomic_write
 from spikeosc.nef.neurons import MODELS
-from spikeosc.runtime.controller import _affine_drive, _torque_index
+from spikeosc.runtime.controller import affine_drive, torque_index
 
 NENGO_MISSING = "nengo is not installed; pip install spikeosc[nengo]"
 DEFAULT_FILTER_TAU = 0.02  # the runtime's host filter (spikeosc.runtime.controller)
@@ -74,10 +74,10 @@ def _targets(pool, model) -> np.ndarray:
     """The true sub-functions on the tuning mesh; the decoded ones where they cannot be evaluated."""
     mesh = np.asarray(pool.mesh, dtype=float)
     try:
-        from spikeosc.nef.compile import _lambdify
+        from spikeosc.nef.compile import pool_function
 
         raw = pool.lo + (mesh + 1.0) * 0.5 * (pool.hi - pool.lo)
-        return _lambdify(tuple(pool.domain), list(pool.functions))(raw)
+        return pool_function(tuple(pool.domain), list(pool.functions))(raw)
     except Exception:  # a function string sympy cannot read: the decoded values stand in
         rates = getattr(pool, "rates", None)
         if rates is None:
@@ -104,7 +104,7 @@ def controller_spec(compiled, filter_tau: float = DEFAULT_FILTER_TAU,
         for name in pool.domain:
             if name not in inputs:
                 raise ValueError(f"pool {p} input {name!r} is not one of {inputs}")
-        gain, bias = _affine_drive(model, pool.params, d, n)
+        gain, bias = affine_drive(model, pool.params, d, n)
         entry = {
             "label": f"pool{p} ({', '.join(pool.domain)})",
             "input_index": np.array([inputs.index(v) for v in pool.domain], dtype=np.int64),
@@ -112,7 +112,7 @@ def controller_spec(compiled, filter_tau: float = DEFAULT_FILTER_TAU,
             "encoders": enc, "gain": gain, "bias": bias, "neuron": model.name,
             "neuron_type": model.NENGO_TYPE,
             "decoders": np.asarray(pool.decoders, dtype=float),
-            "output_index": np.array([_torque_index(o, outputs) for o in pool.outputs], dtype=np.int64),
+            "output_index": np.array([torque_index(o, outputs) for o in pool.outputs], dtype=np.int64),
             "eval_points": np.asarray(pool.mesh, dtype=float),
             "targets": _targets(pool, model),
             "initial_state": init[p] if init is not None else {},

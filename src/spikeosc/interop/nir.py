@@ -51,7 +51,7 @@ import math
 
 import numpy as np
 
-from spikeosc.runtime.controller import _affine_drive, _torque_index
+from spikeosc.runtime.controller import affine_drive, torque_index
 
 NIR_MISSING = "nir is not installed; pip install spikeosc[nir]"
 DEFAULT_FILTER_TAU = 0.02  # the runtime's host filter (spikeosc.runtime.controller)
@@ -91,7 +91,7 @@ def pool_affine(pool, model, sources: tuple[str, ...]) -> tuple[np.ndarray, np.n
     """(W, b): J = W x + b for the pool's neurons from the source vector x (raw units), the
     unclipped input scaling folded with encoders, gains and biases."""
     d, n = len(pool.domain), pool.encoders.shape[0]
-    g, c = _affine_drive(model, pool.params, d, n)   # J = g (e.s) + c
+    g, c = affine_drive(model, pool.params, d, n)   # J = g (e.s) + c
     lo, hi = np.asarray(pool.lo, float), np.asarray(pool.hi, float)
     k = 2.0 / (hi - lo)                               # s = k x - (k lo + 1)
     E = np.asarray(pool.encoders, float)              # (n, d)
@@ -106,7 +106,7 @@ def _decoder_matrix(pool, targets: tuple[str, ...]) -> np.ndarray:
     """(n_targets, N): the float decoders routed to their targets."""
     D = np.zeros((len(targets), pool.encoders.shape[0]))
     for j, o in enumerate(pool.outputs):
-        D[_torque_index(o, targets), :] += np.asarray(pool.decoders, float)[:, j]
+        D[torque_index(o, targets), :] += np.asarray(pool.decoders, float)[:, j]
     return D
 
 

@@ -28,7 +28,7 @@ ENCODER_METHODS = ("basis-pursuit", "random")
 TUNING_METHODS = ("measured", "analytic")
 
 
-def _lambdify(domain: tuple[str, ...], exprs) -> Callable[[np.ndarray], np.ndarray]:
+def pool_function(domain: tuple[str, ...], exprs) -> Callable[[np.ndarray], np.ndarray]:
     """Vectorized f(X (P, d) raw units) -> (P, n_out) for sympy expressions over `domain`."""
     exprs = [sympy.sympify(e) for e in exprs]
     by_name = {}
@@ -98,7 +98,7 @@ def _compile_pool(pool, *, neurons: int = 256, neuron: str = "qif", encoders: st
     tk = dict(tuning_kwargs or {})
     domain, lo, hi, outputs, exprs, fr = _pool_fields(pool)
     d = len(domain)
-    f = _lambdify(domain, exprs)
+    f = pool_function(domain, exprs)
 
     def raw(s):
         return lo + (s + 1.0) * 0.5 * (hi - lo)

@@ -70,7 +70,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit, prange
 
-from spikeosc.signal.encoding import (POISSON, _poisson, _uniform, encode_step, encoder_state,
+from spikeosc.signal.encoding import (POISSON, poisson_draw, uniform_draw, encode_step, encoder_state,
                                       mode_code, split_drive)
 
 
@@ -292,7 +292,7 @@ def _measure_lif(J, tau_rc, tau_ref, dt, n_settle, n_count, seed, out):
         base = np.uint64(seed) * np.uint64(0x100000001B3) + np.uint64(m) * np.uint64(N)
         for i in range(N):
             rs[i] = _splitmix(base + np.uint64(i))
-            v[i] = _uniform(rs, i)
+            v[i] = uniform_draw(rs, i)
         for k in range(n_settle + n_count):
             lif_step(v, refr, J[m], tau_rc, tau_ref, dt, spk)
             if k >= n_settle:
@@ -637,14 +637,14 @@ def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_rese
             ri[i] = -u if u < 0.0 else 0.0
             ge[i] = w_e[i] * re[i]
             gi[i] = w_i[i] * ri[i]
-            pe[i] = _uniform(rs, i)
-            pi[i] = _uniform(rs, i)
-            x[i] = x_reset[i] + (x_th[i] - x_reset[i]) * 0.1 * _uniform(rs, i)
+            pe[i] = uniform_draw(rs, i)
+            pi[i] = uniform_draw(rs, i)
+            x[i] = x_reset[i] + (x_th[i] - x_reset[i]) * 0.1 * uniform_draw(rs, i)
         for k in range(n_settle + n_count):
             if mode == POISSON:
                 for i in range(N):
-                    ne[i] = _poisson(re[i] * dt, rs, i)
-                    ni[i] = _poisson(ri[i] * dt, rs, i)
+                    ne[i] = poisson_draw(re[i] * dt, rs, i)
+                    ni[i] = poisson_draw(ri[i] * dt, rs, i)
             else:
                 # the FPGA's accumulate-and-fire generator, as in encode_step
                 for i in range(N):

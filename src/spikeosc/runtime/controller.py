@@ -69,7 +69,8 @@ class ControllerConfigError(ValueError):
     """A NeuralController parameter that cannot be used."""
 
 
-def _torque_index(name: str, outputs: tuple[str, ...]) -> int:
+def torque_index(name: str, outputs: tuple[str, ...]) -> int:
+    """Index of a pool output in the network's outputs; "tauK" names the K-th joint torque."""
     if name in outputs:
         return outputs.index(name)
     m = re.fullmatch(r"tau(\d+)", name)
@@ -78,7 +79,7 @@ def _torque_index(name: str, outputs: tuple[str, ...]) -> int:
     return int(m.group(1))
 
 
-def _affine_drive(model, params: dict, d: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+def affine_drive(model, params: dict, d: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     """(g, c) with drive = g * (e.s) + c: what the kernel holds for the model's step each period
     (`model.step_input`: LIF the input current J = gain * u + bias of u = e.s; QIF the signed
     encoder rate u [Hz])."""
@@ -234,9 +235,9 @@ class NeuralController:
             inv_half[p, : dims[p]] = 2.0 / (phi - plo)
             sl = slice(self.pool_offsets[p], self.pool_offsets[p + 1])
             enc[sl, : dims[p]] = pool.encoders
-            g[sl], c[sl] = _affine_drive(models[p], pool.params, dims[p], sizes[p])
+            g[sl], c[sl] = affine_drive(models[p], pool.params, dims[p], sizes[p])
             kp_rows.append(np.vstack(models[p].kernel_params(pool.params)))
-            stream_torque += [_torque_index(o, targets) for o in pool.outputs]
+            stream_torque += [torque_index(o, targets) for o in pool.outputs]
         self._in_idx, self._in_dim = in_idx, np.array(dims, dtype=np.int64)
         self._lo, self._inv_half = lo, inv_half
         self._enc, self._g, self._c = np.ascontiguousarray(enc.T), g, c  # (dmax, N)

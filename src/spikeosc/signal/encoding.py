@@ -32,7 +32,7 @@ MODES = {"deterministic": DETERMINISTIC, "poisson": POISSON}
 
 
 @njit(cache=True, inline="always")
-def _uniform(rng_state, i):
+def uniform_draw(rng_state, i):
     # xorshift64* (Vigna 2016): one 64-bit word of state per neuron, 53-bit uniform in (0, 1)
     s = rng_state[i]
     s ^= s >> np.uint64(12)
@@ -44,11 +44,11 @@ def _uniform(rng_state, i):
 
 
 @njit(cache=True, inline="always")
-def _poisson(lam, rng_state, i):
+def poisson_draw(lam, rng_state, i):
     if lam <= 0.0:
         return 0.0
     # inversion: rates * dt are small (well below 1) in this path, so this loop is short
-    u = _uniform(rng_state, i)
+    u = uniform_draw(rng_state, i)
     p = math.exp(-lam)
     c = p
     k = 0
@@ -66,8 +66,8 @@ def encode_step(rate_exc, rate_inh, phase_exc, phase_inh, rng_state, dt, mode, n
         re = rate_exc[i] if rate_exc[i] > 0.0 else 0.0
         ri = rate_inh[i] if rate_inh[i] > 0.0 else 0.0
         if mode == POISSON:
-            n_exc[i] = _poisson(re * dt, rng_state, i)
-            n_inh[i] = _poisson(ri * dt, rng_state, i)
+            n_exc[i] = poisson_draw(re * dt, rng_state, i)
+            n_inh[i] = poisson_draw(ri * dt, rng_state, i)
         else:
             pe = phase_exc[i] + re * dt
             ke = math.floor(pe)
