@@ -100,22 +100,39 @@ CASES = {
     "layered-qif": ("layered-qif", dict(dt=5e-4, decode="quantized", seed=10)),
 }
 
-PINNED = {
-    'layered-lif': '09713972b20c8ff5b62e9d0d',
-    'layered-qif': '5fb37093c590d678c4a2559b',
-    'lif-exact-1ms': '4a5002998c3607d5825ea036',
-    'lif-prob-0.5ms': 'e807068ff11024a0473f7eff',
-    'lif-quant-0.25ms': 'cbbf35f4773147a279ce2368',
-    'qif-parallel': '81396f3fe5661dfd4d41957f',
-    'qif-poisson-exact': '8b58229789e65ba879ba0974',
-    'qif-prob-0.5ms': 'e478309fdd555e9034982ce5',
+# Digests depend on the CPU Numba and OpenBLAS compile for (vector width, FMA contraction, libm
+# paths): one set per host CPU (llvmlite's name for it). The set recorded on 2026-12-15 came from
+# a machine whose CPU name was not recorded and is not kept; on a CPU with no set the pins skip,
+# saying so, and `PYTHONPATH=src python tests/test_network_pin.py` prints the set to add.
+HOST_CPU = __import__("llvmlite.binding", fromlist=["get_host_cpu_name"]).get_host_cpu_name()
+PINS_BY_CPU = {
+    # AMD EPYC (Zen 3), numba 0.68.1, numpy 2.4.6, mujoco 4.1.0; recorded 2026-12-18. The
+    # runtime, tuning and build digests are the ones f35f895 (before the engine) gives here.
+    "znver3": {
+        "runtime": {'layered-lif': 'ea83ec78967286f0a7c2e94a', 'layered-qif': '49b8b706ca3fcbb5b38637a1',
+                    'lif-exact-1ms': '4941c035f6fd5b34e1fd7cbb', 'lif-prob-0.5ms': 'bef1ab5be601233d1c830fd6',
+                    'lif-quant-0.25ms': '97a1cb3c7dbb47bbb1a2e8bf', 'qif-parallel': '7a072e25444b2c7329593308',
+                    'qif-poisson-exact': '1e62ee1d2401587f51221ab1', 'qif-prob-0.5ms': 'dbbfaafbc93cb885348035a3'},
+        "engine": {'lif': '23ef167ce88d1abf51fd5f1d', 'qif': '17f2a95011063e4f7285b60a'},
+        "tuning": {'lif': 'faf4727ee911985de7600b5e', 'qif': '0e3dc5718c4bdc9ade891f54',
+                   'qif-poisson': 'f46701545b04aece9a3dab85'},
+        "build": {'lif': 'ec5d252f68140907f550f33d', 'qif': '724986ef4e5467f7349f4745'},
+    },
 }
+
+
+def _pinned(kind, case):
+    pins = PINS_BY_CPU.get(HOST_CPU)
+    if not pins:
+        pytest.skip(f"no pinned digests for CPU {HOST_CPU!r} (they depend on the CPU the kernels are "
+                    "compiled for); record them with PYTHONPATH=src python tests/test_network_pin.py")
+    return pins[kind][case]
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_pinned_run_is_bit_for_bit(case):
     which, kw = CASES[case]
-    assert _run(_comp(which), **kw) == PINNED[case]
+    assert _run(_comp(which), **kw) == _pinned("runtime", case)
 
 
 def _engine_digest(model):
@@ -145,15 +162,11 @@ def _engine_digest(model):
 # pow/exp to the compiled functions of sim/physics.py that both backends call, and the coordinate
 # maps and J qdot from BLAS to in-order sums (issue 13): the old loop and run_loop differed in
 # the last bit there, so the old pins held neither exactly.
-ENGINE_PINNED = {
-    'lif': '23ef167ce88d1abf51fd5f1d',
-    'qif': '17f2a95011063e4f7285b60a',
-}
 
 
 @pytest.mark.parametrize("model", ["lif", "qif"])
 def test_pinned_closed_loop_is_bit_for_bit(model):
-    assert _engine_digest(model) == ENGINE_PINNED[model]
+    assert _engine_digest(model) == _pinned("engine", model)
 
 
 def _tuning_digest(which):
@@ -180,33 +193,25 @@ def _build_digest(neuron):
     return h.hexdigest()[:24]
 
 
-TUNING_PINNED = {
-    "lif": "faf4727ee911985de7600b5e",
-    "qif": "0e3dc5718c4bdc9ade891f54",
-    "qif-poisson": "f46701545b04aece9a3dab85",
-}
-BUILD_PINNED = {"lif": "77fb30fa9dba5df169df6c9d", "qif": "79038904a4a0ebe4c027302c"}
+TUNING_CASES = ("lif", "qif", "qif-poisson")
 
 
-@pytest.mark.parametrize("which", sorted(TUNING_PINNED))
+@pytest.mark.parametrize("which", TUNING_CASES)
 def test_pinned_measured_tuning_is_bit_for_bit(which):
-    assert _tuning_digest(which) == TUNING_PINNED[which]
+    assert _tuning_digest(which) == _pinned("tuning", which)
 
 
-@pytest.mark.parametrize("neuron", sorted(BUILD_PINNED))
+@pytest.mark.parametrize("neuron", ["lif", "qif"])
 def test_pinned_build_is_bit_for_bit(neuron):
-    assert _build_digest(neuron) == BUILD_PINNED[neuron]
+    assert _build_digest(neuron) == _pinned("build", neuron)
 
 
 if __name__ == "__main__":
-    print("PINNED = {")
-    for case in sorted(CASES):
-        which, kw = CASES[case]
-        print(f"    {case!r}: {_run(_comp(which), **kw)!r},")
-    print("}")
-    print("ENGINE_PINNED = {")
-    for model in ("lif", "qif"):
-        print(f"    {model!r}: {_engine_digest(model)!r},")
-    print("}")
-    print("TUNING_PINNED =", {w: _tuning_digest(w) for w in sorted(TUNING_PINNED)})
-    print("BUILD_PINNED =", {n: _build_digest(n) for n in sorted(BUILD_PINNED)})
+    sets = {"runtime": {c: _run(_comp(CASES[c][0]), **CASES[c][1]) for c in sorted(CASES)},
+            "engine": {m: _engine_digest(m) for m in ("lif", "qif")},
+            "tuning": {w: _tuning_digest(w) for w in TUNING_CASES},
+            "build": {n: _build_digest(n) for n in ("lif", "qif")}}
+    print(f"    {HOST_CPU!r}: {{")
+    for kind, d in sets.items():
+        print(f"        {kind!r}: {d!r},")
+    print("    },")
