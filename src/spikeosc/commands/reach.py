@@ -62,6 +62,16 @@ def reach(
     sensor_fault_rate: float = typer.Option(0.0, "--sensor-fault-rate", help="probability that each joint "
                                             "reading of a control step is lost (NaN), 0 to 1"),
     disable: str = typer.Option("", help="comma list of plant features to switch off: damping,friction,motor,limit,quantize"),
+    payload: float = typer.Option(None, help="unmodelled point mass (kg) at the end effector, in the plant only"),
+    model_error: float = typer.Option(None, "--model-error", help="the plant's link masses and inertias "
+                                      "PCT percent off the model's (20: 20 percent heavier), in the plant only"),
+    adapt: bool = typer.Option(False, "--adapt", help="add the adaptive spiking pool (PES from the PD's "
+                               "command; --controller neural); its learned decoders are saved in "
+                               "OUT/controller.npz, and a --controller-file with learned decoders starts from them"),
+    adapt_rate: float = typer.Option(None, "--adapt-rate", help="the adaptive pool's learning rate kappa (1/s), default 1"),
+    adapt_neurons: int = typer.Option(None, "--adapt-neurons", help="neurons of a new adaptive pool, default 1000"),
+    adapt_freeze: bool = typer.Option(False, "--adapt-freeze", help="run the adaptive pool without learning "
+                                      "(the decoders stay as the --controller-file has them)"),
     controller_file: Path = typer.Option(None, help="compiled controller (spikeosc build); default: build one now"),
     neurons: int = typer.Option(None, help="neurons per pool when building on the fly (default the "
                                 "profile's: 256 for Neurobot, 128 for layered arms)"),
@@ -78,6 +88,7 @@ def reach(
 ) -> None:
     """Reach to random goals in task space and measure tracking against the desired path."""
     from spikeosc.commands.common import check_neural_options, check_reaches, check_seed
+    from spikeosc.commands.robot_options import adaptive_config, with_model_error
     from spikeosc.experiments.reach import plant_config
 
     if controller not in CONTROLLERS:
@@ -109,6 +120,12 @@ def reach(
     except ValueError as exc:
         raise UserError(str(exc)) from None
     pcfg = replace(pcfg, sensor_fault_rate=float(sensor_fault_rate), fault_seed=int(seed))
+    pcfg = with_model_error(pcfg, payload, model_error)
+    if (adapt_rate is not None or adapt_neurons is not None or adapt_freeze) and not adapt:
+        raise UserError("--adapt-rate, --adapt-neurons and --adapt-freeze need --adapt")
+    if adapt and controller != "neural":
+        raise UserError("--adapt needs --controller neural (the adaptive pool joins the spiking network)")
+    acfg = adaptive_config(adapt_rate, adapt_neurons, adapt_freeze, seed) if adapt else None
     if controller == "neural":
         from spikeosc.experiments.neural import NeuralOptions
 
@@ -119,7 +136,7 @@ def reach(
     reach_cfg = prof.reach_config(reaches)
     with output_lock(out):
         _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file,
-             opts if controller == "neural" else None, json)
+             opts if controller == "neural" else None, json, acfg)
 
 
 # Everything a reach run may write into --out; what this run did not write is an earlier run's.
@@ -138,7 +155,7 @@ def _remove_stale(out: Path, written: dict, keep: Path | None) -> None:
         path.unlink()
 
 
-def _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file, opts, json) -> None:
+def _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file, opts, json, adapt=None) -> None:
     from spikeosc.experiments.reach import analytical, run_reach, write_reach_outputs
 
     steps = int(round(reach_cfg.n_reaches * (reach_cfg.reach_time + reach_cfg.hold_time) / pcfg.control_period))
@@ -155,7 +172,8 @@ def _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file, opts
         try:
             with progress_bar("reaching (neural)", steps) as update:
                 result, written = run_neural_reach(rm, opts, seed, reach_cfg, pcfg, out, controller_file,
-                                                   on_progress=update, log=stderr.print, profile=prof)
+                                                   on_progress=update, log=stderr.print, profile=prof,
+                                                   adapt=adapt)
         except (ValueError, CompiledFileError) as exc:
             raise UserError(str(exc)) from None
     _remove_stale(out, written, controller_file)

@@ -91,3 +91,41 @@ def profile_for(rm: RobotModel, *, home: str | None = None, domain_deg: float | 
             raise UserError(f"--control-period must be 0.5 to 20 ms, got {control_period * 1e3:.3g} ms")
         prof = replace(prof, plant=plant)
     return prof
+
+
+def with_model_error(pcfg, payload: float | None, model_error_pct: float | None):
+    """The plant with `--payload KG` (a point mass at the end effector) and `--model-error PCT`
+    (every link's mass and inertia scaled by 1 + PCT/100), in the plant only: the controller
+    keeps the nominal model. None leaves the plant's value."""
+    if payload is not None and not (math.isfinite(payload) and payload >= 0):
+        raise UserError(f"--payload {payload} must be a mass >= 0 in kg")
+    if model_error_pct is not None and not (math.isfinite(model_error_pct) and model_error_pct > -100):
+        raise UserError(f"--model-error {model_error_pct} must be a percentage > -100 "
+                        "(the links' masses are scaled by 1 + PCT/100)")
+    changes = {}
+    if payload is not None:
+        changes["payload_kg"] = float(payload)
+    if model_error_pct is not None:
+        changes["mass_scale"] = 1.0 + float(model_error_pct) / 100.0
+    return replace(pcfg, **changes) if changes else pcfg
+
+
+def adaptive_config(rate: float | None, neurons: int | None, freeze: bool, seed: int):
+    """`--adapt` with `--adapt-rate`, `--adapt-neurons`, `--adapt-freeze` as an AdaptiveConfig,
+    checked before any work."""
+    from spikeosc.runtime.adaptive import AdaptiveConfig
+
+    changes = {"seed": int(seed), "frozen": bool(freeze)}
+    if rate is not None:
+        changes["learning_rate"] = float(rate)
+    if neurons is not None:
+        changes["neurons"] = int(neurons)
+    cfg = replace(AdaptiveConfig(), **changes)
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        raise UserError(f"--adapt: {exc}") from None
+    if cfg.neurons > 20000:
+        raise UserError(f"--adapt-neurons {cfg.neurons} must be at most 20000 (the pool's decoders "
+                        "learn on the host each control step, O(neurons) per step)")
+    return cfg

@@ -162,12 +162,18 @@ def raster_figure(times, neurons, ctrl, log, window: tuple[float, float], out: P
 
 
 def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg, out: Path,
-                     controller_file: Path | None = None, on_progress=None, log=print, profile=None):
+                     controller_file: Path | None = None, on_progress=None, log=print, profile=None,
+                     host=(), adapt=None):
     """The reaching task driven by the spiking controller, with torque error and Fig. 1B.
 
     Builds the controller (and saves it as DIR/controller.npz) unless a file is given. The
     analytical controller is evaluated on the same measured states at every step as the
     reference for the torque error.
+
+    With `adapt` (a `spikeosc.runtime.adaptive.AdaptiveConfig`) the adaptive pool joins the
+    host terms: the file's adaptive section (learned decoders) if it has one, else a new pool.
+    The controller with what the pool learned is then saved as DIR/controller.npz (a given
+    file elsewhere is left as it was), and metrics["adaptive"] holds the pool's readouts.
     """
     import time
 
@@ -189,6 +195,13 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
         compiled.save(out / "controller.npz")
         source = str(out / "controller.npz")
     ctrl = make_runtime(compiled, opts, seed, record=True, control_period=plant_cfg.control_period)
+    term = None
+    if adapt is not None:
+        from spikeosc.runtime.adaptive import make_adaptive_term
+
+        term = make_adaptive_term(robot, profile, adapt, compiled=compiled,
+                                  control_period=plant_cfg.control_period)
+        host = (*host, term)
     seg = reach_cfg.reach_time + reach_cfg.hold_time
     r = 1 if reach_cfg.n_reaches > 1 else 0
     k0 = int(round(r * seg / plant_cfg.control_period))
@@ -196,7 +209,7 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     rec = SpikeRecorder(ctrl, k0, k1)
     result = run_reach(
         robot, ctrl, "neural", seed, reach=reach_cfg, plant=plant_cfg, profile=profile,
-        reference=AnalyticalController(robot), on_progress=on_progress, on_step=rec,
+        reference=AnalyticalController(robot), on_progress=on_progress, on_step=rec, host=host,
         extra_params={"neural": opts.to_dict(), "controller_file": source,
                       "runtime": {"dt": ctrl.dt, "control_period": ctrl.control_period,
                                   "filter_tau": ctrl.filter_tau, "latency": ctrl.latency,
@@ -212,6 +225,12 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     times, neurons = rec.arrays()
     window = (k0 * plant_cfg.control_period, k1 * plant_cfg.control_period)
     written["figures"] += [str(p) for p in raster_figure(times, neurons, ctrl, result.log, window, out)]
-    if controller_file is None:
+    if term is not None:
+        from dataclasses import replace
+
+        result.metrics["adaptive"] = term.stats()
+        replace(compiled, adaptive=term.section()).save(out / "controller.npz")
+        written["controller"] = [str(out / "controller.npz")]
+    elif controller_file is None:
         written["controller"] = [source]
     return result, written

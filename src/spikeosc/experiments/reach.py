@@ -67,11 +67,13 @@ def run_reach(
     posture=None,
     damping_on_host: bool = False,
     profile=None,
+    host=(),
 ) -> ReachResult:
     """Run the reaching task. Goals come from `np.random.default_rng(seed)`; the run is deterministic.
 
     `profile` (spikeosc.robots.profile.RobotProfile) supplies the gains, the posture task and
-    where the damping is computed, in place of those three arguments."""
+    where the damping is computed, in place of those three arguments. `host` adds host terms
+    of the caller's (an adaptive pool, `spikeosc.runtime.adaptive.AdaptiveTerm`) after those."""
     if profile is not None:
         gains, posture, damping_on_host = profile.gains, profile.posture, profile.damping_on_host
     traj = make_reach_trajectory(robot, reach, np.random.default_rng(seed))
@@ -83,6 +85,7 @@ def run_reach(
     terms = [] if posture is None else [PostureTask(robot, posture)]
     if damping_on_host:
         terms.append(TaskDamping(robot, gains.kv))
+    terms.extend(host)
     pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
     t0 = time.perf_counter()
     log = run_loop(p, controller, pd, traj, traj.duration, q_start, reference=reference,

@@ -7,6 +7,9 @@ and each pool's scalar metadata. Loading checks the header, the format version, 
 presence, dtype and shape, and zip CRCs (numpy reads through zipfile, which verifies them), and
 raises `CompiledFileError` with one line saying what is wrong. Saving writes a temporary file
 next to the target and renames it, so an interrupted save never leaves a file that looks whole.
+An optional adaptive section (`CompiledAdaptive`: the adaptive pool and its learned decoders)
+is stored as ``adaptive.{field}`` / ``adaptive.params.{name}`` with its metadata under the
+header's "adaptive"; such a file is format version 3, one without it stays version 2.
 
 Runtime conventions for pool p (all arrays float64):
   s = clip(2 (x - lo) / (hi - lo) - 1, -1, 1)                 scaled input, x in `domain` order
@@ -32,8 +35,12 @@ from spikeosc.nef.neurons import MODELS, model_from_config
 FORMAT = "spikeosc-compiled-controller"
 # 2: `signals` (a layered network's intermediate signals). Version 1 files (one layer, no
 # signals) still load.
+# 3: an optional `adaptive` section (the adaptive pool and its learned decoders, arrays
+# ``adaptive.{field}`` and ``adaptive.params.{name}``, metadata in the header's "adaptive").
+# A file without one is still written as version 2, so older readers keep reading it.
 FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+ADAPTIVE_FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 
 
 class CompiledFileError(ValueError):
@@ -90,6 +97,38 @@ class CompiledPool:
         return ~np.any(self.rates > 0, axis=0)
 
 
+@dataclass
+class CompiledAdaptive:
+    """The adaptive pool (`spikeosc.runtime.adaptive`): neurons over the robot state whose
+    decoders are learned online, stored with what they have learned so far.
+
+    Runtime convention: s = clip(2 (x - lo) / (hi - lo) - 1, -1, 1) for x in `inputs` order
+    (q then qdot), u = model.drive(s @ encoders.T, d), tau_j = sum_i a_i decoders[i, j] with a_i
+    neuron i's filtered spike rate [Hz].
+    """
+
+    inputs: tuple[str, ...]        # q0.., dq0.. (the robot's coordinates and their rates)
+    outputs: tuple[str, ...]       # tau0.. (joint torques it adds into)
+    lo: np.ndarray                 # (d,) raw-unit box of each input
+    hi: np.ndarray                 # (d,)
+    encoders: np.ndarray           # (N, d) unit vectors
+    neuron: str
+    neuron_config: dict
+    params: dict[str, np.ndarray]  # per-neuron mismatch draws (N,) each
+    decoders: np.ndarray           # (N, n_out) [N m / Hz], learned
+    info: dict = field(default_factory=dict)  # mean_sq_rate, trained_s, config (JSON-able)
+
+    @property
+    def n_neurons(self) -> int:
+        return int(self.encoders.shape[0])
+
+    def model(self):
+        return model_from_config(self.neuron, self.neuron_config)
+
+
+_ADAPTIVE_ARRAYS = ("lo", "hi", "encoders", "decoders")
+
+
 _POOL_ARRAYS = ("lo", "hi", "function_ranges", "encoders", "decoders", "mesh", "rates",
                 "decode_error")
 
@@ -111,6 +150,8 @@ class CompiledController:
     # The fingerprint of the robot model it was built for (spikeosc.robots.fingerprint): name,
     # digest, n, site. None for files written before fingerprints (they load, unchecked).
     model: dict | None = None
+    # The adaptive pool with its learned decoders (None: the file has no adaptive section).
+    adaptive: CompiledAdaptive | None = None
 
     def check_model(self, fingerprint: dict) -> None:
         """Raise CompiledFileError (one line naming both) if this controller was built for
@@ -152,9 +193,19 @@ class CompiledController:
                 "n_mesh_points": int(p.mesh.shape[0]),
                 "info": p.info,
             })
+        adaptive_meta = None
+        if self.adaptive is not None:
+            a = self.adaptive
+            for name in _ADAPTIVE_ARRAYS:
+                arrays[f"adaptive.{name}"] = np.ascontiguousarray(getattr(a, name), dtype=np.float64)
+            for name, v in a.params.items():
+                arrays[f"adaptive.params.{name}"] = np.ascontiguousarray(v, dtype=np.float64)
+            adaptive_meta = {"inputs": list(a.inputs), "outputs": list(a.outputs), "neuron": a.neuron,
+                             "neuron_config": a.neuron_config, "params": list(a.params),
+                             "n_neurons": a.n_neurons, "info": a.info}
         header = {
             "format": FORMAT,
-            "format_version": FORMAT_VERSION,
+            "format_version": FORMAT_VERSION if adaptive_meta is None else ADAPTIVE_FORMAT_VERSION,
             "version": self.version,
             "robot": self.robot,
             "inputs": list(self.inputs),
@@ -166,6 +217,8 @@ class CompiledController:
             "build_time_s": float(self.build_time_s),
             "pools": pools_meta,
         }
+        if adaptive_meta is not None:
+            header["adaptive"] = adaptive_meta
         arrays["header"] = np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8)
         return arrays
 
@@ -281,8 +334,64 @@ class CompiledController:
                 neuron_config=meta["neuron_config"], params=params, info=meta.get("info", {}),
                 **arrs,
             ))
+        adaptive = None
+        if header.get("adaptive") is not None:
+            adaptive = _adaptive_from(header["adaptive"], data, header["outputs"], bad)
         return cls(robot=header["robot"], inputs=tuple(header["inputs"]),
                    outputs=tuple(header["outputs"]), pools=pools, settings=header["settings"],
                    seed=int(header["seed"]), version=header["version"],
                    build_time_s=float(header["build_time_s"]), signals=tuple(signals),
-                   model=header.get("model") if isinstance(header.get("model"), dict) else None)
+                   model=header.get("model") if isinstance(header.get("model"), dict) else None,
+                   adaptive=adaptive)
+
+
+def _adaptive_from(meta, data: dict[str, np.ndarray], outputs, bad) -> CompiledAdaptive:
+    """The adaptive section from the header's metadata and the arrays, every part checked
+    (`validate.check_adaptive` has already judged the content of what is present)."""
+    if not isinstance(meta, dict):
+        raise bad(f"header adaptive is a {type(meta).__name__}, expected an object")
+    try:
+        inputs, outs = list(meta["inputs"]), list(meta["outputs"])
+        N = int(meta["n_neurons"])
+        neuron = meta["neuron"]
+        pnames = list(meta["params"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise bad(f"adaptive section metadata is incomplete ({exc})") from None
+    if neuron not in MODELS:
+        raise bad(f"adaptive section has unknown neuron model {neuron!r}")
+    unknown = [o for o in outs if o not in outputs]
+    if unknown:
+        raise bad(f"adaptive section outputs {unknown} are not the controller's outputs")
+    d = len(inputs)
+    shapes = {"lo": (d,), "hi": (d,), "encoders": (N, d), "decoders": (N, len(outs))}
+    arrs = {}
+    for name, shape in shapes.items():
+        key = f"adaptive.{name}"
+        if key not in data:
+            raise bad(f"array {key} is missing")
+        a = data[key]
+        if a.dtype != np.float64 or a.shape != shape:
+            raise bad(f"array {key} has {a.dtype} {a.shape}, expected float64 {shape}")
+        arrs[name] = a
+    params = {}
+    for name in pnames:
+        key = f"adaptive.params.{name}"
+        if key not in data:
+            raise bad(f"array {key} is missing")
+        a = data[key]
+        if a.dtype != np.float64 or a.shape != (N,):
+            raise bad(f"array {key} has {a.dtype} {a.shape}, expected float64 ({N},)")
+        params[name] = a
+    try:
+        model = model_from_config(neuron, meta.get("neuron_config"))
+    except (TypeError, ValueError) as exc:
+        raise bad(f"adaptive section neuron config cannot be used ({exc})") from None
+    lacking = [k for k in model.KERNEL_PARAMS if k not in params]
+    if lacking:
+        raise bad(f"adaptive section lacks neuron parameters {lacking} for the {neuron} model")
+    info = meta.get("info", {})
+    if not isinstance(info, dict):
+        raise bad(f"adaptive section info is a {type(info).__name__}, expected an object")
+    return CompiledAdaptive(inputs=tuple(inputs), outputs=tuple(outs), neuron=neuron,
+                            neuron_config=meta.get("neuron_config") or {}, params=params, info=info,
+                            **arrs)

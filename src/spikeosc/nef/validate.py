@@ -201,6 +201,36 @@ def validate_content(data: dict[str, np.ndarray], where: str) -> None:
         pnames = meta.get("params") or []
         params = {name: data[f"pool{i}.params.{name}"] for name in pnames if f"pool{i}.params.{name}" in data}
         check_pool_arrays(i, arrs, params, bad)
+    meta = header.get("adaptive")
+    if isinstance(meta, dict):
+        check_adaptive(meta, data, bad)
+
+
+def check_adaptive(meta: dict, data: dict[str, np.ndarray], bad) -> None:
+    """The adaptive section's content: names, finite arrays and parameters, lo < hi, unit
+    encoders (the checks of a pool that apply to a pool without a mesh or target functions)."""
+    for key in ("inputs", "outputs", "params"):
+        if key in meta and not _names(meta[key]):
+            raise bad(f"adaptive {key} is {meta[key]!r}, expected a list of distinct names")
+    if "n_neurons" in meta and not (_is_int(meta["n_neurons"]) and meta["n_neurons"] >= 1):
+        raise bad(f"adaptive n_neurons is {meta['n_neurons']!r}, expected an integer >= 1")
+    arrs = {name: data[f"adaptive.{name}"] for name in ("lo", "hi", "encoders", "decoders")
+            if f"adaptive.{name}" in data}
+    params = {name: data[f"adaptive.params.{name}"] for name in meta.get("params") or []
+              if f"adaptive.params.{name}" in data}
+    for name, a in arrs.items():
+        _finite(f"adaptive.{name}", a, bad)
+    for name, a in params.items():
+        _finite(f"adaptive.params.{name}", a, bad)
+    lo, hi = arrs.get("lo"), arrs.get("hi")
+    if lo is not None and hi is not None and np.shape(lo) == np.shape(hi) and not np.all(hi > lo):
+        j = int(np.argmax(~(hi > lo)))
+        raise bad(f"array adaptive.lo/hi: input {j} has lo {float(lo[j])!r} >= hi {float(hi[j])!r}; expected lo < hi")
+    enc = arrs.get("encoders")
+    if enc is not None and np.ndim(enc) == 2 and enc.size:
+        err = np.abs(np.linalg.norm(enc, axis=1) - 1.0)
+        if np.any(err > ENCODER_NORM_TOL):
+            raise bad(f"array adaptive.encoders: row {int(np.argmax(err))} is not a unit vector")
 
 
 def controller_arrays(ctrl) -> dict[str, np.ndarray]:
@@ -240,5 +270,5 @@ def load_validated(path):
         raise CompiledFileError(f"{str(path)!r}: {type(exc).__name__}: {exc}") from None
 
 
-__all__ = ["validate_content", "validate_controller", "load_validated", "controller_arrays", "check_header", "check_pool_arrays",
+__all__ = ["validate_content", "validate_controller", "load_validated", "controller_arrays", "check_header", "check_pool_arrays", "check_adaptive",
            "ENCODER_NORM_TOL", "DECODER_GAIN_BOUND"]

@@ -47,6 +47,43 @@ def _motor_response(tau: np.ndarray, tau_lin: float) -> np.ndarray:
     return out
 
 
+def _apply_model_error(m: mujoco.MjModel, site_id: int, mass_scale: float, payload_kg: float) -> None:
+    """Scale every body's mass and inertia by mass_scale, then add a point mass payload_kg at
+    the site, in place.
+
+    The point mass joins the site's body: the body's centre of mass moves to the weighted mean,
+    its inertia tensor about the new centre is the parallel-axis sum of the two, and the tensor
+    is diagonalized again into MuJoCo's principal inertia and frame (body_inertia, body_iquat).
+    mj_setConst then recomputes the quantities MuJoCo derives from masses at compile time.
+    """
+    m.body_mass[1:] *= mass_scale
+    m.body_inertia[1:] *= mass_scale
+    if payload_kg > 0:
+        b = int(m.site_bodyid[site_id])
+        m0, c0, p = float(m.body_mass[b]), m.body_ipos[b].copy(), m.site_pos[site_id].copy()
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, m.body_iquat[b])
+        R = R.reshape(3, 3)
+        I0 = R @ np.diag(m.body_inertia[b]) @ R.T  # about c0, in the body frame
+        mt = m0 + payload_kg
+        c = (m0 * c0 + payload_kg * p) / mt
+
+        def shift(mass, r):  # parallel axis: a point mass at r from the new centre
+            return mass * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+
+        I = I0 + shift(m0, c0 - c) + shift(payload_kg, p - c)
+        w, V = np.linalg.eigh(0.5 * (I + I.T))
+        if np.linalg.det(V) < 0:
+            V[:, 0] = -V[:, 0]
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, V.reshape(-1))
+        m.body_mass[b] = mt
+        m.body_ipos[b] = c
+        m.body_inertia[b] = np.maximum(w, 1e-12)
+        m.body_iquat[b] = q
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+
+
 @dataclass(frozen=True)
 class PlantConfig:
     """Physical parameters of the plant. Units: s, N m, rad, N m s/rad."""
@@ -96,6 +133,13 @@ class PlantConfig:
     sensor_fault_rate: float = 0.0
     fault_seed: int = 0
 
+    # Model error, in the plant only (the controller keeps the nominal model), off by default:
+    # a point mass (kg) at the end-effector site, held rigidly by the site's body (a payload),
+    # and a factor on every link's mass and rotational inertia (1.2: links 20 % heavier than
+    # modelled; rotor inertia, joint armature, is the motor's and is not scaled).
+    payload_kg: float = 0.0
+    mass_scale: float = 1.0
+
     @classmethod
     def ideal(cls, **overrides) -> "PlantConfig":
         base = cls(
@@ -126,6 +170,10 @@ class PlantConfig:
             raise ValueError("encoder_cpr must be a positive count")
         if not 0.0 <= self.sensor_fault_rate <= 1.0:
             raise ValueError(f"sensor_fault_rate {self.sensor_fault_rate} is not a probability")
+        if not (np.isfinite(self.payload_kg) and self.payload_kg >= 0):
+            raise ValueError(f"payload_kg {self.payload_kg} must be a finite mass >= 0")
+        if not (np.isfinite(self.mass_scale) and self.mass_scale > 0):
+            raise ValueError(f"mass_scale {self.mass_scale} must be a positive factor")
 
 
 @dataclass
@@ -184,6 +232,8 @@ class Plant:
                 t = m.actuator_trnid[a, 0]
                 m.tendon_damping[t] = damping
                 m.tendon_frictionloss[t] = friction
+        if cfg.mass_scale != 1.0 or cfg.payload_kg > 0:
+            _apply_model_error(m, robot.site_id, cfg.mass_scale, cfg.payload_kg)
         return m
 
     # ------------------------------------------------------------------------------------ state

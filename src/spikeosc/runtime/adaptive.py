@@ -1,0 +1,344 @@
+"""The adaptive pool: spiking neurons whose decoders learn online (PES) to cancel what the
+controller's model lacks -- friction, a payload, wrong link masses.
+
+A host term of the closed loop (`spikeosc.sim.loop.run_loop(..., host=[term])`):
+``tau_adapt = term(q, qdot, f)`` each control step, added to the controller's joint torques.
+It is the dynamics adaptation of DeWolf et al. 2016 (Proc. R. Soc. B 283: 20162134) on this
+project's emulated substrate. Per robot and control period:
+
+  1. Scale the pool's inputs x = (q, qdot) into [-1, 1]: q by the neural domain of the robot's
+     profile (the compiled pools' box), qdot by +-`AdaptiveConfig.speed_range`; out-of-range
+     values are clipped (the same scaling as `runtime.kernels.scale_inputs`).
+  2. Drive u_i = g_i (e_i . s) + c_i, held for the period: the same neuron model, mismatch draws
+     and encoder feed (for the Neurogrid QIF the encoder FPGA's input spikes) as the compiled
+     pools, stepped by the model's own runtime step (`spikeosc.nef.neurons.runtime_step`) at
+     the network's dt.
+  3. The pool's spikes travel to the host as the compiled network's do (USB transfers plus the
+     playout latency, `spikeosc.signal.transport`), one stream per neuron: learning needs every
+     neuron's activity, so this pool bypasses the decoder FPGA and is decoded on the host.
+  4. The host filters each neuron's spike train (`spikeosc.signal.filters`, the network's
+     filter) into its activity a_i [Hz] and decodes tau_adapt_j = sum_i a_i d_ij.
+  5. PES (MacNeil & Eliasmith 2011) on the host, from the training signal u_pd = J(q)^T f*,
+     the PD law's joint-space command of the same step (the error the controller still has to
+     push against): d_ij += kappa T a_i u_pd_j / (N <a^2>), T the control period, <a^2> the
+     pool's mean squared rate over its input box (from the model's steady-state rates, fixed
+     when the pool is drawn). The normalization makes `learning_rate` kappa a rate in 1/s: at
+     a held state the learned torque moves as d tau_adapt / dt ~= kappa u_pd, an integrator of
+     what the PD still has to push, local to the states whose neurons are active. The term grows
+     until the PD no longer pushes; frozen, step 5 is skipped.
+
+The decoders are one set per robot (B robots each learn their own arm) and persist across
+episodes: `reset()` (called by the loop at an episode start) restarts the neurons, transport
+and filters, not what was learned. `section()` returns robot 0's learned pool as a
+`spikeosc.nef.compiled.CompiledAdaptive`, the controller file's optional adaptive section;
+`AdaptiveTerm(..., pool=section)` starts from it again.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+from numba import njit
+
+from spikeosc.nef.compiled import CompiledAdaptive
+from spikeosc.nef.encoders import random_encoders
+from spikeosc.nef.neurons import MODELS, hold_drive, runtime_step
+from spikeosc.runtime.controller import DEFAULT_DT, DEFAULT_FILTER_TAU, _affine_drive
+from spikeosc.runtime.kernels import INPUT_CODE
+from spikeosc.signal import filters, transport
+from spikeosc.signal.filters import lowpass_step
+from spikeosc.signal.transport import transport_pop, transport_push
+
+
+@dataclass(frozen=True)
+class AdaptiveConfig:
+    """Settings of the adaptive pool. Units: s, rad/s, 1/s.
+
+    neurons       1000: DeWolf et al. used 1000 neurons for a 2n-dimensional (q, qdot) input;
+                  measured on Neurobot (friction, 3 seeds) see `learning_rate`.
+    neuron        the neuron model's name; None: the robot's controller model (the compiled
+                  file's), or "qif" (Neurogrid's) where there is no file.
+    learning_rate kappa [1/s], the rate at which the learned torque follows the PD's residual
+                  command (module docstring, step 5). The PD closes Neurobot's position loop at
+                  5-11 rad/s (`control.osc.Gains`); an integrator well below that bandwidth
+                  (kappa = 1/s) leaves its damping intact. Measured in `benchmarks/adaptation.py`.
+    filter_tau    host filter of each neuron's spikes [s]: the network's 20 ms
+                  (`runtime.controller.DEFAULT_FILTER_TAU`), chosen by its reaching sweep; the
+                  activities then carry the same delay as the controller's torques.
+    speed_range   |qdot| [rad/s] mapped to the edge of the pool's box. Neurobot's reaches move
+                  its joints at up to 0.12/0.19/0.29 rad/s (99th percentile 0.11/0.18/0.22;
+                  measured, analytical controller, 4 reaches, 0.3 kg payload); 0.5 rad/s keeps
+                  those inside the box with room for overshoot and the velocity estimate's
+                  encoder noise.
+    decay         decoder leak [1/s] (0: none): d -= decay T d each step, a bound on what the
+                  decoders can drift to if the training signal never averages to zero.
+    seed          draws of the pool's neurons and encoders, and their initial states.
+    frozen        no learning (the decoders stay as loaded).
+    input_mode    the encoder FPGA's spike generation (QIF), as the network's.
+    """
+
+    neurons: int = 1000
+    neuron: str | None = None
+    learning_rate: float = 1.0
+    filter_tau: float = DEFAULT_FILTER_TAU
+    speed_range: float = 0.5
+    decay: float = 0.0
+    seed: int = 0
+    frozen: bool = False
+    input_mode: str = "deterministic"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def validate(self) -> None:
+        if not (isinstance(self.neurons, (int, np.integer)) and self.neurons >= 1):
+            raise ValueError(f"adaptive neurons {self.neurons!r}: expected an integer >= 1")
+        if self.neuron is not None and self.neuron not in MODELS:
+            raise ValueError(f"adaptive neuron model {self.neuron!r}: expected one of {', '.join(MODELS)}")
+        for name in ("learning_rate", "decay"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"adaptive {name} {v!r}: expected a finite number >= 0")
+        for name in ("filter_tau", "speed_range"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"adaptive {name} {v!r}: expected a positive number")
+        if self.input_mode not in INPUT_CODE:
+            raise ValueError(f"adaptive input_mode {self.input_mode!r}: expected one of {', '.join(INPUT_CODE)}")
+
+
+def draw_pool(n: int, lo, hi, cfg: AdaptiveConfig, neuron: str = "qif",
+              neuron_config: dict | None = None) -> CompiledAdaptive:
+    """A fresh adaptive pool over inputs (q_0..q_{n-1}, dq_0..dq_{n-1}) in the box [lo, hi]:
+    mismatch draws and random unit encoders as the compiled pools draw them (`model.sample`,
+    `nef.encoders.random_encoders`), zero decoders, and <a^2> from the model's steady-state
+    rates at 500 uniform points of the box."""
+    cfg.validate()
+    model = MODELS[neuron](**(neuron_config or {}))
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    d = lo.shape[0]
+    rng = np.random.default_rng([int(cfg.seed), 16])
+    params = model.sample(int(cfg.neurons), rng)
+    enc = random_encoders(int(cfg.neurons), d, rng)
+    S = rng.uniform(-1.0, 1.0, size=(500, d))
+    rates = model.rates(model.drive(S @ enc.T, d), params)
+    mean_sq = float(np.mean(rates**2))
+    if not mean_sq > 0:
+        raise ValueError("the adaptive pool is silent over its whole input box")
+    names = tuple(f"q{i}" for i in range(n)) + tuple(f"dq{i}" for i in range(n))
+    return CompiledAdaptive(
+        inputs=names, outputs=tuple(f"tau{i}" for i in range(n)), lo=lo, hi=hi, encoders=enc,
+        neuron=neuron, neuron_config=model.config(), params=params,
+        decoders=np.zeros((int(cfg.neurons), n)),
+        info={"mean_sq_rate": mean_sq, "silent": int(np.sum(~np.any(rates > 0, axis=0))),
+              "trained_s": 0.0, "config": cfg.to_dict()},
+    )
+
+
+@njit(cache=True, nogil=True)
+def adaptive_period(kind, input_mode, dt, n_sub, x, lo, inv_half, enc, g, c, S, D, P, rng, spiked,
+                    idx, s, ring, delays, play, k0, a_filt, act, dec, out, train, gain, leak):
+    """Steps 1-5 of the module docstring for B robots over one control period.
+
+    x (B, d) raw inputs; lo, inv_half (d,) scaling; enc (N, d); g, c (N,) affine drive; S, D, P,
+    rng, spiked, idx the model's runtime rows as `runtime.kernels.LAYOUT` describes them;
+    s (B, d) scratch; ring (B, R, N), delays, play (B, N) transport; a_filt the filter
+    coefficient; act (B, N) activities [Hz]; dec (B, N, n) decoders; out (B, n) decoded torques;
+    train (B, n) training signal; gain = kappa T / (N <a^2>) (0: frozen); leak = decay T.
+    Returns the number of input values clipped."""
+    B, d = x.shape
+    N = enc.shape[0]
+    n_out = dec.shape[2]
+    inv_dt = 1.0 / dt
+    clipped = 0
+    for b in range(B):
+        for k in range(d):
+            y = (x[b, k] - lo[k]) * inv_half[k] - 1.0
+            if y > 1.0:
+                y = 1.0
+                clipped += 1
+            elif y < -1.0:
+                y = -1.0
+                clipped += 1
+            elif y != y:  # NaN: keep the last scaled value
+                continue
+            s[b, k] = y
+        drv = D[0, b]
+        for i in range(N):
+            acc = 0.0
+            for k in range(d):
+                acc += enc[i, k] * s[b, k]
+            drv[i] = g[i] * acc + c[i]
+        hold_drive(kind, D, b)
+        for m in range(n_sub):
+            k = k0 + m
+            runtime_step(kind, S, D, P, rng, b, dt, input_mode, spiked[b], idx[b])
+            transport_push(ring[b], k, spiked[b], delays)
+            transport_pop(ring[b], k, play[b])
+            lowpass_step(act[b], play[b], a_filt, inv_dt)
+        a = act[b]
+        for j in range(n_out):
+            acc = 0.0
+            for i in range(N):
+                acc += a[i] * dec[b, i, j]
+            out[b, j] = acc
+        if gain > 0.0 or leak > 0.0:
+            for i in range(N):
+                ga = gain * a[i]
+                for j in range(n_out):
+                    dec[b, i, j] += ga * train[b, j] - leak * dec[b, i, j]
+    return clipped
+
+
+def input_box(profile, n: int, speed_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of the pool's inputs (q, qdot): the profile's neural domain, +-speed_range."""
+    lo = np.concatenate([np.asarray(profile.domain_lo, dtype=float), np.full(n, -speed_range)])
+    hi = np.concatenate([np.asarray(profile.domain_hi, dtype=float), np.full(n, speed_range)])
+    return lo, hi
+
+
+class AdaptiveTerm:
+    """The adaptive pool as a host term: ``tau = term(q, qdot, f)``, (B, n) each step.
+
+    robot           the host's (nominal) RobotModel: J(q) for the training signal J^T f*
+    pool            a `CompiledAdaptive` (`draw_pool`, or a controller file's adaptive section)
+    config          `AdaptiveConfig` (learning rate, filter, frozen, ...); the pool's neurons,
+                    encoders and input box come from `pool`
+    batch           robots B; every robot starts from the pool's decoders
+    control_period  s per call; dt the neural step (the network's 0.5 ms by default)
+    """
+
+    def __init__(self, robot, pool: CompiledAdaptive, config: AdaptiveConfig = AdaptiveConfig(),
+                 batch: int = 1, control_period: float = 1e-3, dt: float = DEFAULT_DT,
+                 latency: float = transport.DEFAULT_LATENCY,
+                 usb_period: float = transport.DEFAULT_USB_PERIOD):
+        config.validate()
+        self.robot = robot
+        self.pool = pool
+        self.config = config
+        self.batch = int(batch)
+        self.n = len(pool.outputs)
+        if self.n != robot.n or len(pool.inputs) != 2 * robot.n:
+            raise ValueError(f"the adaptive pool has {len(pool.inputs)} inputs and {self.n} outputs; "
+                             f"robot {robot.name!r} needs {2 * robot.n} and {robot.n}")
+        self.model = pool.model()
+        self.dt = float(dt)
+        self.n_sub = transport.steps_of(control_period, dt, "control_period")
+        if self.n_sub < 1:
+            raise ValueError(f"control_period {control_period} is shorter than dt {dt}")
+        self.control_period = self.n_sub * self.dt
+        self.transport = transport.Transport(dt=dt, usb_period=usb_period, latency=latency)
+        self._delays = self.transport.delays()
+        self._a = filters.filter_coefficient(dt, config.filter_tau)
+        N, d = pool.encoders.shape
+        self.n_neurons = N
+        self._enc = np.ascontiguousarray(pool.encoders, dtype=np.float64)
+        self._g, self._c = _affine_drive(self.model, pool.params, d, N)
+        self._lo = np.ascontiguousarray(pool.lo, dtype=np.float64)
+        self._inv_half = 2.0 / (np.asarray(pool.hi, dtype=float) - self._lo)
+        kp = np.vstack(self.model.kernel_params(pool.params))
+        self._P = self.model.step_constants(np.ascontiguousarray(kp), self.dt)
+        self.mean_sq_rate = float(pool.info.get("mean_sq_rate") or self._mean_sq_rate())
+        self.decoders = np.ascontiguousarray(
+            np.broadcast_to(np.asarray(pool.decoders, dtype=float), (self.batch, N, self.n))).copy()
+        self.trained_s = float(pool.info.get("trained_s", 0.0))
+        self.clipped_inputs = 0
+        self.steps = 0
+        self.max_abs_torque = np.zeros(self.n)
+        self.reset()
+
+    def _mean_sq_rate(self) -> float:
+        rng = np.random.default_rng(0)
+        d = self._enc.shape[1]
+        S = rng.uniform(-1.0, 1.0, size=(500, d))
+        return float(np.mean(self.model.rates(self.model.drive(S @ self._enc.T, d), self.pool.params) ** 2))
+
+    @property
+    def learning(self) -> bool:
+        return not self.config.frozen and self.config.learning_rate > 0
+
+    def freeze(self) -> None:
+        """Stop learning; the decoders stay as they are."""
+        self.config = replace(self.config, frozen=True)
+
+    def reset(self) -> None:
+        """Neurons, transport and filters back to their initial state; decoders are kept."""
+        B, N, model = self.batch, self.n_neurons, self.model
+        rows = model.runtime_rows
+        S = np.zeros((len(rows), B, N))
+        feed_rng = np.ones((B, N) if model.FEED.rng else (B, 1), dtype=np.uint64)
+        for b, child in enumerate(np.random.SeedSequence([int(self.config.seed), 17]).spawn(B)):
+            st, seeds = model.runtime_state(N, np.random.default_rng(child))
+            for r, name in enumerate(rows):
+                S[r, b] = st[name]
+            if seeds is not None:
+                feed_rng[b] = seeds
+        self._S, self._rng = S, feed_rng
+        self._D = np.zeros((model.FEED.n_drive, B, N))
+        self._spiked = np.zeros((B, N))
+        self._idx = np.zeros((B, N), dtype=np.int64)
+        self._s = np.zeros((B, self._enc.shape[1]))
+        self._ring = np.zeros((B, self.transport.ring_length, N))
+        self._play = np.zeros((B, N))
+        self.activities = np.zeros((B, N))
+        self._out = np.zeros((B, self.n))
+        self._k = 0
+
+    def training_signal(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """u_pd = J(q)^T f* per robot, (B, n)."""
+        out = np.empty((q.shape[0], self.n))
+        m = f.shape[1]
+        for b in range(q.shape[0]):
+            out[b] = self.robot.jacobian(q[b])[:m].T @ f[b]
+        return out
+
+    def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
+        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        qdot = np.atleast_2d(np.asarray(qdot, dtype=np.float64))
+        x = np.ascontiguousarray(np.concatenate([q, qdot], axis=1))
+        learn = self.learning and f is not None
+        train = self.training_signal(q, np.atleast_2d(f)) if learn else np.zeros((self.batch, self.n))
+        T = self.control_period
+        gain = self.config.learning_rate * T / (self.n_neurons * self.mean_sq_rate) if learn else 0.0
+        leak = self.config.decay * T if learn else 0.0
+        self.clipped_inputs += adaptive_period(
+            type(self.model).KIND, INPUT_CODE[self.config.input_mode], self.dt, self.n_sub, x,
+            self._lo, self._inv_half, self._enc, self._g, self._c, self._S, self._D, self._P,
+            self._rng, self._spiked, self._idx, self._s, self._ring, self._delays, self._play,
+            self._k, self._a, self.activities, self.decoders, self._out, train, gain, leak)
+        self._k += self.n_sub
+        self.steps += 1
+        if learn:
+            self.trained_s += T
+        np.maximum(self.max_abs_torque, np.abs(self._out).max(axis=0), out=self.max_abs_torque)
+        return self._out.copy()
+
+    def section(self, robot_index: int = 0) -> CompiledAdaptive:
+        """The pool with robot `robot_index`'s learned decoders, for the controller file."""
+        info = dict(self.pool.info, trained_s=self.trained_s, config=self.config.to_dict(),
+                    mean_sq_rate=self.mean_sq_rate)
+        return replace(self.pool, decoders=self.decoders[robot_index].copy(), info=info)
+
+    def stats(self) -> dict:
+        """JSON-able readouts: decoder size, the largest torque, training time."""
+        return {"trained_s": self.trained_s, "max_abs_decoder": float(np.abs(self.decoders).max()),
+                "decoder_norm": [float(v) for v in np.linalg.norm(self.decoders, axis=(1, 2))],
+                "max_abs_torque_nm": [float(v) for v in self.max_abs_torque],
+                "clipped_input_fraction": self.clipped_inputs / max(self.steps * self.batch * 2 * self.n, 1),
+                "neurons": self.n_neurons, "neuron": self.pool.neuron, "config": self.config.to_dict()}
+
+
+def make_adaptive_term(robot, profile, config: AdaptiveConfig, *, compiled=None, batch: int = 1,
+                       control_period: float = 1e-3, **runtime) -> AdaptiveTerm:
+    """The adaptive term for a run: the compiled file's adaptive section if it has one (learned
+    decoders, loaded again), else a fresh pool of the controller's neuron model over the
+    profile's domain."""
+    section = getattr(compiled, "adaptive", None) if compiled is not None else None
+    if section is None:
+        neuron = config.neuron or (compiled.pools[0].neuron if compiled is not None else "qif")
+        ncfg = compiled.pools[0].neuron_config if (compiled is not None and neuron == compiled.pools[0].neuron) else None
+        lo, hi = input_box(profile, robot.n, config.speed_range)
+        section = draw_pool(robot.n, lo, hi, config, neuron=neuron, neuron_config=ncfg)
+    return AdaptiveTerm(robot, section, config, batch=batch, control_period=control_period, **runtime)
