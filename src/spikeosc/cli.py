@@ -38,6 +38,7 @@ COMMAND_MODULES = (
     "spikeosc.commands.bench",
     "spikeosc.commands.reproduce",
     "spikeosc.commands.drive",
+    "spikeosc.commands.adapt",
 )
 
 

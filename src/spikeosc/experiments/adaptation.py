@@ -16,6 +16,9 @@ Steps (`run_adaptation`), for each plant condition and seed:
   5. Summary per (condition, controller): the median over seeds and reaches of the test phase
      with a bootstrapped 95 % CI (`experiments.sweep.median_ci`), mean per-axis values, and the
      per-reach learning curves (median and CI over seeds at each reach index).
+  6. The long run (`long_reaches` > 0): one adaptive controller, seed plan.seeds[0], on the
+     "friction" plant for long_reaches reaches in blocks of `long_block`, the pool's decoder
+     norm and largest torque read after each block: boundedness and drift over robot time.
 
 Cases are independent and run in worker processes (`experiments.parallel.run_parallel`); the
 parent writes adaptation.json and the figure. `report_section(doc, out)` makes the reproduce
@@ -48,6 +51,8 @@ class AdaptationPlan:
     controllers: tuple[str, ...] = CONTROLLERS
     controller_file: str | None = None
     adapt: dict = field(default_factory=dict)  # AdaptiveConfig overrides
+    long_reaches: int = 0   # step 6: 100 reaches are the issue's 10 minutes of robot time
+    long_block: int = 10
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -71,9 +76,15 @@ def _per_reach(metrics: dict) -> dict:
             "diverged": bool(metrics.get("diverged"))}
 
 
+def _plan(d: dict) -> AdaptationPlan:
+    return AdaptationPlan(**{**d, "seeds": tuple(d["seeds"]), "conditions": tuple(d["conditions"]),
+                             "controllers": tuple(d["controllers"])})
+
+
 def run_case(case: dict) -> dict:
     """One (condition, controller, seed): the fixed controller's test run, or the adaptive
-    pool's training and test runs. Picklable in and out (a worker's task)."""
+    pool's training and test runs; controller "long" is step 6. Picklable in and out (a
+    worker's task)."""
     from spikeosc.control.osc import AnalyticalController
     from spikeosc.experiments.neural import NeuralOptions, load_compiled, make_runtime
     from spikeosc.experiments.reach import run_reach
@@ -81,9 +92,7 @@ def run_case(case: dict) -> dict:
     from spikeosc.robots.profile import robot_profile
     from spikeosc.runtime.adaptive import AdaptiveConfig, make_adaptive_term
 
-    plan = AdaptationPlan(**{**case["plan"], "seeds": tuple(case["plan"]["seeds"]),
-                             "conditions": tuple(case["plan"]["conditions"]),
-                             "controllers": tuple(case["plan"]["controllers"])})
+    plan = _plan(case["plan"])
     robot = RobotModel.builtin(plan.robot)
     prof = robot_profile(robot)
     seed, kind = int(case["seed"]), case["controller"]
@@ -99,6 +108,25 @@ def run_case(case: dict) -> dict:
     t0 = time.perf_counter()
     out = {"case": {k: case[k] for k in ("condition", "controller", "seed")}}
     host = []
+    if kind == "long":
+        cfg = AdaptiveConfig(**{"seed": seed, **plan.adapt})
+        term = make_adaptive_term(robot, prof, cfg, compiled=compiled, control_period=pcfg.control_period)
+        blocks, per = [], {"rmse_m": [], "hold_m": []}
+        for b in range(-(-plan.long_reaches // plan.long_block)):
+            k = min(plan.long_block, plan.long_reaches - b * plan.long_block)
+            r = run_reach(robot, controller(), "neural+adapt", seed + 10 * TRAIN_SEED_OFFSET + b,
+                          reach=prof.reach_config(k), plant=pcfg, profile=prof, host=[term])
+            pr = _per_reach(r.metrics)
+            per["rmse_m"] += pr["rmse_m"]
+            per["hold_m"] += pr["hold_m"]
+            st = term.stats()
+            blocks.append({"reaches": len(per["hold_m"]), "robot_time_s": st["trained_s"],
+                           "decoder_norm": st["decoder_norm"][0], "max_abs_decoder": st["max_abs_decoder"],
+                           "max_abs_torque_nm": st["max_abs_torque_nm"], "diverged": pr["diverged"]})
+            if pr["diverged"]:
+                break
+        out.update(long=per, blocks=blocks, stats=term.stats(), wall_s=time.perf_counter() - t0)
+        return out
     if kind == "neural+adapt":
         cfg = AdaptiveConfig(**{"seed": seed, **plan.adapt})
         term = make_adaptive_term(robot, prof, cfg, compiled=compiled, control_period=pcfg.control_period)
@@ -166,6 +194,13 @@ def targets(summary: dict) -> dict:
         out["error_rmse_within_1.1x"] = bool(out["error_rmse_ratio_adaptive_over_errorfree_neural"] <= 1.1)
     if ead and fad:
         out["error_rmse_ratio_adaptive_over_errorfree_adaptive"] = ead["rmse_m"]["median"] / fad["rmse_m"]["median"]
+    lg = summary.get("long")
+    if lg and lg["drift_last_over_second_quarter"] is not None:
+        # No drift: the last quarter's holds no worse than 1.25x the second's (the first quarter
+        # is still learning); bounded: the decoders' norm grew < 10 % over the second half.
+        out["long_no_drift"] = bool(lg["drift_last_over_second_quarter"] <= 1.25 and not lg["diverged"])
+        out["long_bounded"] = bool(lg["decoder_norm_growth_second_half"] is not None
+                                   and lg["decoder_norm_growth_second_half"] < 1.1 and not lg["diverged"])
     return out
 
 
@@ -175,6 +210,9 @@ def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None) -> dict
 
     cases = [{"plan": plan.to_dict(), "condition": c, "controller": k, "seed": s}
              for c in plan.conditions for k in plan.controllers for s in plan.seeds]
+    if plan.long_reaches > 0:  # first: the longest task
+        cases.insert(0, {"plan": plan.to_dict(), "condition": "friction", "controller": "long",
+                         "seed": plan.seeds[0]})
     results, failures = [], {}
 
     def done(key, result):
@@ -190,10 +228,29 @@ def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None) -> dict
     tasks = [(f"{c['condition']}/{c['controller']}/{c['seed']}", run_case, (c,)) for c in cases]
     run_parallel(tasks, workers=workers, on_done=done, on_failed=failed)
     results.sort(key=lambda r: (r["case"]["condition"], r["case"]["controller"], r["case"]["seed"]))
+    long = [r for r in results if r["case"]["controller"] == "long"]
+    results = [r for r in results if r["case"]["controller"] != "long"]
     summary = _summary(results, plan)
+    if long:
+        summary["long"] = _long_summary(long[0], plan)
     seg = results[0]["segment_s"] if results else 6.0
     return {"plan": plan.to_dict(), "training_time_s": plan.train_reaches * seg, "segment_s": seg,
-            "summary": summary, "targets": targets(summary), "runs": results, "failures": failures}
+            "summary": summary, "targets": targets(summary), "runs": results + long, "failures": failures}
+
+
+def _long_summary(r: dict, plan: AdaptationPlan) -> dict:
+    """Step 6 read off: hold offsets per quarter of the run (median), the decoder norm per
+    block, the largest torque; drift is the last quarter's median over the second's."""
+    hold = np.asarray(r["long"]["hold_m"])
+    quarters = [float(np.median(q)) for q in np.array_split(hold, 4) if q.size]
+    norms = [b["decoder_norm"] for b in r["blocks"]]
+    return {"reaches": int(hold.size), "robot_time_s": r["blocks"][-1]["robot_time_s"] if r["blocks"] else 0.0,
+            "hold_m": hold.tolist(), "rmse_m": r["long"]["rmse_m"], "hold_quarter_median_m": quarters,
+            "drift_last_over_second_quarter": quarters[-1] / quarters[1] if len(quarters) == 4 else None,
+            "decoder_norm_per_block": norms,
+            "decoder_norm_growth_second_half": norms[-1] / norms[len(norms) // 2] if len(norms) >= 2 else None,
+            "max_abs_torque_nm": r["stats"]["max_abs_torque_nm"],
+            "diverged": any(b["diverged"] for b in r["blocks"])}
 
 
 # ----------------------------------------------------------------------------- figure, report
@@ -208,7 +265,9 @@ def learning_curve_figure(doc: dict, out: Path) -> list[Path]:
 
     plan, summ = doc["plan"], doc["summary"]
     conds = [c for c in plan["conditions"] if any(k.startswith(c + "/") for k in summ)]
-    fig, axs = plt.subplots(2, len(conds), figsize=(5.5 * len(conds), 7), squeeze=False, sharex="col")
+    long = summ.get("long")
+    ncol = len(conds) + (long is not None)
+    fig, axs = plt.subplots(2, ncol, figsize=(5.5 * ncol, 7), squeeze=False, sharex="col")
     colors = {"analytical": "k", "neural": "C0", "neural+adapt": "C3"}
     n_train = plan["train_reaches"]
     for col, cond in enumerate(conds):
@@ -239,6 +298,22 @@ def learning_curve_figure(doc: dict, out: Path) -> list[Path]:
             if row == 1:
                 ax.set_xlabel("reach")
         axs[0, col].legend(fontsize=8)
+    if long is not None:
+        ax = axs[0, -1]
+        x = np.arange(1, long["reaches"] + 1)
+        ax.plot(x, np.asarray(long["hold_m"]) * 1e3, ".-", ms=3, color="C3", lw=0.6, label="hold offset")
+        ax.plot(x, np.asarray(long["rmse_m"]) * 1e3, ".-", ms=3, color="C1", lw=0.6, label="RMSE")
+        ax.set_yscale("log")
+        ax.set_ylabel("per reach (mm)")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+        ax.set_title(f"long run: {long['robot_time_s']:.0f} s of robot time, learning on", fontsize=10)
+        ax = axs[1, -1]
+        blocks = np.arange(1, len(long["decoder_norm_per_block"]) + 1) * plan["long_block"]
+        ax.plot(blocks, long["decoder_norm_per_block"], "o-", ms=3, color="C3")
+        ax.set_ylabel("decoder norm ||D|| (N m / Hz)")
+        ax.set_xlabel("reach")
+        ax.grid(alpha=0.3)
     fig.suptitle(f"Adaptive spiking control: {len(plan['seeds'])} seeds, median and 95 % CI", fontsize=11)
     fig.tight_layout()
     out = Path(out)
@@ -252,38 +327,99 @@ def learning_curve_figure(doc: dict, out: Path) -> list[Path]:
     return paths
 
 
-def report_section(doc: dict | str | Path, out: Path) -> tuple[list[Path], str]:
-    """The report's "beyond the paper" section from the benchmark's JSON (a dict or its path):
-    the learning-curve figure written under `out`, and an HTML block (a table of the test-phase
-    medians and the targets) that refers to it by file name."""
-    import html
-    import json
-
-    if not isinstance(doc, dict):
-        doc = json.loads(Path(doc).read_text())
-    paths = learning_curve_figure(doc, out)
-    plan, summ, tg = doc["plan"], doc["summary"], doc.get("targets", {})
+def targets_table(doc: dict) -> dict:
+    """The targets table (the reproduce report's table format: title, columns, rows, formats):
+    test-phase values per (plant, controller), mm."""
+    plan, summ = doc["plan"], doc["summary"]
     rows = []
     for key, e in summ.items():
+        if key == "long":
+            continue
         cond, kind = key.split("/")
-        ho = " / ".join(f"{v * 1e3:.2f}" for v in e["hold_offset_axis_m"])
-        rm = " / ".join(f"{v * 1e3:.2f}" for v in e["rmse_axis_m"])
-        r, h = e["rmse_m"], e["hold_m"]
-        rows.append(f"<tr><td>{html.escape(cond)}</td><td>{html.escape(kind)}</td><td>{rm}</td>"
-                    f"<td>{r['median'] * 1e3:.2f} [{r['ci'][0] * 1e3:.2f}, {r['ci'][1] * 1e3:.2f}]</td>"
-                    f"<td>{ho}</td><td>{h['median'] * 1e3:.2f} [{h['ci'][0] * 1e3:.2f}, {h['ci'][1] * 1e3:.2f}]</td></tr>")
-    tgt = "".join(f"<li>{html.escape(k)}: {html.escape(json.dumps(v))}</li>" for k, v in tg.items())
-    block = (
-        "<section id=\"adaptation\"><h2>Beyond the paper: adaptive spiking control</h2>"
-        f"<p>An adaptive pool of spiking neurons over (q, qdot) whose decoders learn online (PES) from "
-        f"the PD's joint-space command J<sup>T</sup>f*. {html.escape(plan['robot'])}, "
-        f"{len(plan['seeds'])} seeds x {plan['test_reaches']} test reaches after "
-        f"{doc['training_time_s']:.0f} s of training ({plan['train_reaches']} reaches); model error: "
-        f"{plan['payload_kg']:g} kg payload, link masses x{plan['mass_scale']:g}.</p>"
-        f"<img src=\"{paths[0].name}\" alt=\"learning curves\" style=\"max-width:100%\">"
-        "<table><tr><th>plant</th><th>controller</th><th>RMSE x/y/z (mm)</th>"
-        "<th>per-reach RMSE median [95 % CI] (mm)</th><th>hold offset x/y/z (mm)</th>"
-        "<th>per-reach hold offset median [95 % CI] (mm)</th></tr>"
-        + "".join(rows) + "</table>"
-        f"<ul>{tgt}</ul></section>")
-    return paths, block
+        h, r = e["hold_m"], e["rmse_m"]
+        rows.append([cond, kind, *[v * 1e3 for v in e["hold_offset_axis_m"]],
+                     f"{h['median'] * 1e3:.2f} [{h['ci'][0] * 1e3:.2f}, {h['ci'][1] * 1e3:.2f}]",
+                     f"{r['median'] * 1e3:.2f} [{r['ci'][0] * 1e3:.2f}, {r['ci'][1] * 1e3:.2f}]"])
+    return {"title": f"Adaptation, {plan['robot']}: {len(plan['seeds'])} seeds x {plan['test_reaches']} test "
+                     f"reaches after {doc['training_time_s']:.0f} s of training",
+            "columns": ["plant", "controller", "hold x (mm)", "hold y (mm)", "hold z (mm)",
+                        "per-reach hold, median [95 % CI] (mm)", "per-reach RMSE, median [95 % CI] (mm)"],
+            "rows": rows, "formats": ["", "", ".2f", ".2f", ".2f", "", ""],
+            "note": "plant friction: the profile's plant (friction, motor, encoders); error: plus a "
+                    f"{plan['payload_kg']:g} kg payload and links x{plan['mass_scale']:g}, in the plant only. "
+                    "Hold x/y/z: mean |offset| over seeds and test reaches."}
+
+
+def run_benchmark(plan: AdaptationPlan, out: Path, workers: int = 1, on_done=None) -> dict:
+    """Steps 1-6, then adaptation.json and the learning-curve figure under `out`; returns the
+    document (with "files" and "wall_s")."""
+    from spikeosc.experiments.io import to_json
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    doc = run_adaptation(plan, workers=workers, on_done=on_done)
+    doc["wall_s"] = time.perf_counter() - t0
+    figs = learning_curve_figure(doc, out)
+    doc["files"] = [str(out / "adaptation.json"), *map(str, figs)]
+    (out / "adaptation.json").write_text(to_json(doc))
+    return doc
+
+
+# The report's plans: quick for a smoke run of the report, full for the issue's targets.
+QUICK_PLAN = AdaptationPlan(seeds=(0,), test_reaches=3, train_reaches=2, conditions=("friction",))
+FULL_PLAN = AdaptationPlan(seeds=(0, 1, 2), test_reaches=20, train_reaches=10, long_reaches=100)
+
+
+def report_section(out_dir: Path, quick: bool = False, root: Path | None = None,
+                   controller_file: Path | None = None, workers: int = 1) -> dict:
+    """The reproduce report's "beyond the paper" section: runs the study (QUICK_PLAN or
+    FULL_PLAN) into `out_dir` and returns the section in the report's format (title, text,
+    tables, figures with paths relative to `root`, default out_dir; command; wall_s; targets).
+    Builds Neurobot's controller (seed 0) into out_dir unless a file is given."""
+    out_dir = Path(out_dir)
+    root = out_dir if root is None else Path(root)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    base = QUICK_PLAN if quick else FULL_PLAN
+    if controller_file is None:
+        from spikeosc.experiments.neural import NeuralOptions, compile_for
+        from spikeosc.robots.model import RobotModel
+        from spikeosc.robots.profile import robot_profile
+
+        controller_file = out_dir / f"controller_{base.robot}.npz"
+        if not controller_file.is_file():
+            robot = RobotModel.builtin(base.robot)
+            prof = robot_profile(robot)
+            compile_for(robot, NeuralOptions(neurons=prof.neurons, decode=prof.decode), 0,
+                        profile=prof).save(controller_file)
+    plan = replace(base, controller_file=str(controller_file))
+    doc = run_benchmark(plan, out_dir, workers=workers)
+    from spikeosc.runtime.adaptive import AdaptiveConfig
+
+    png = out_dir / "adaptation.png"
+    tg = doc["targets"]
+    text = (f"An adaptive pool of {plan.adapt.get('neurons', AdaptiveConfig().neurons)} spiking neurons over (q, qdot), on the "
+            "controller's neuron model and signal path, whose decoders learn online (PES) from the PD's "
+            f"joint-space command J^T f*. Trained for {doc['training_time_s']:.0f} s of robot time "
+            f"({plan.train_reaches} reaches to other goals), then tested, still learning, on the fixed "
+            "controllers' goals. Targets: " + "; ".join(f"{k} = {_fmt(v)}" for k, v in tg.items()) + ".")
+    flags = (f"--seeds {','.join(map(str, plan.seeds))} --reaches {plan.test_reaches} "
+             f"--train-reaches {plan.train_reaches} --conditions {','.join(plan.conditions)} "
+             f"--long-reaches {plan.long_reaches}")
+    return {"title": "Beyond the paper: adaptive spiking control", "status": "ok" if not doc["failures"] else "failed",
+            "error": "; ".join(f"{k}: {v}" for k, v in doc["failures"].items()),
+            "text": text, "tables": [targets_table(doc)],
+            "figures": [{"file": png.relative_to(root).as_posix(),
+                         "caption": "Per-reach RMSE and hold offset over reaches (median and 95 % CI over "
+                                    "seeds), with and without the adaptive pool."}],
+            "command": f"spikeosc adapt-bench --controller-file {controller_file} {flags} --out {out_dir}",
+            "wall_s": doc["wall_s"], "targets": tg}
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
