@@ -7,7 +7,7 @@ import pytest
 
 from spikeosc.cli import main
 from spikeosc.nef.compile import compile_controller
-from spikeosc.nef.compiled import FORMAT_VERSION, CompiledController, CompiledFileError
+from spikeosc.nef.compiled import READABLE_VERSIONS, CompiledController, CompiledFileError
 from spikeosc.nef.neurons import LIF, NeurogridQIF
 from spikeosc.nef.paper import table1
 
@@ -96,7 +96,7 @@ def test_incompatible_or_inconsistent_files_are_rejected(saved):
 
     def version(data):
         h = header(data)
-        h["format_version"] = FORMAT_VERSION + 1
+        h["format_version"] = max(READABLE_VERSIONS) + 1  # a version newer than any this reader knows
         put(data, h)
 
     _rewrite(saved, version)

@@ -36,7 +36,7 @@ def adapt_bench(
     payload: float = typer.Option(0.3, help="the error plant's unmodelled end-effector mass (kg)"),
     model_error: float = typer.Option(20.0, "--model-error", help="the error plant's link masses, percent off the model's"),
     conditions: str = typer.Option("friction,error", help="plants: friction (the profile's), error (plus payload and masses)"),
-    controllers: str = typer.Option("analytical,neural,neural+adapt", help="controllers to run"),
+    controllers: str = typer.Option("analytical,neural,neural+adapt", help="controllers to run: analytical, neural, neural+adapt, analytical+adapt"),
     long_reaches: int = typer.Option(0, "--long-reaches", help="the long run's reaches (100 = 10 min of robot time); 0: none"),
     adapt_rate: float = typer.Option(None, "--adapt-rate", help="learning rate kappa (1/s)"),
     adapt_neurons: int = typer.Option(None, "--adapt-neurons", help="adaptive pool neurons"),
@@ -47,7 +47,7 @@ def adapt_bench(
     from dataclasses import replace
 
     from spikeosc.commands.robot_options import adaptive_config, with_model_error
-    from spikeosc.experiments.adaptation import CONTROLLERS, AdaptationPlan, run_benchmark
+    from spikeosc.experiments.adaptation import ALL_CONTROLLERS, AdaptationPlan, run_benchmark
     from spikeosc.robots.model import RobotModel
     from spikeosc.sim.plant import PlantConfig
 
@@ -74,7 +74,10 @@ def adapt_bench(
     except (KeyError, ValueError, FileNotFoundError) as exc:
         raise UserError(f"--robot {robot!r}: {exc}") from None
     out.mkdir(parents=True, exist_ok=True)
-    if controller_file is None:
+    kinds = _names(controllers, "--controllers", ALL_CONTROLLERS)
+    if not any(k.startswith("neural") for k in kinds) and not long_reaches:
+        pass  # no network to run
+    elif controller_file is None:
         from spikeosc.experiments.neural import NeuralOptions, compile_for
         from spikeosc.robots.profile import robot_profile
 
@@ -95,8 +98,8 @@ def adapt_bench(
     plan = AdaptationPlan(robot=robot, seeds=seed_list, test_reaches=reaches, train_reaches=train_reaches,
                           payload_kg=pm.payload_kg, mass_scale=pm.mass_scale,
                           conditions=_names(conditions, "--conditions", ("friction", "error")),
-                          controllers=_names(controllers, "--controllers", CONTROLLERS),
-                          controller_file=str(controller_file), adapt=adapt, long_reaches=long_reaches)
+                          controllers=kinds,
+                          controller_file=None if controller_file is None else str(controller_file), adapt=adapt, long_reaches=long_reaches)
     n = len(plan.conditions) * len(plan.controllers) * len(plan.seeds) + (long_reaches > 0)
     with progress_bar("adaptation cases", n) as update:
         doc = run_benchmark(plan, out, workers=workers, on_done=lambda key, k, total: update(k, total))

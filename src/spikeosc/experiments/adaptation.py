@@ -35,6 +35,8 @@ import numpy as np
 
 TRAIN_SEED_OFFSET = 1000
 CONTROLLERS = ("analytical", "neural", "neural+adapt")
+# Also runnable: the adaptive pool beside the analytical law (an arm without a compiled network).
+ALL_CONTROLLERS = CONTROLLERS + ("analytical+adapt",)
 
 
 @dataclass(frozen=True)
@@ -97,7 +99,7 @@ def run_case(case: dict) -> dict:
     prof = robot_profile(robot)
     seed, kind = int(case["seed"]), case["controller"]
     pcfg = plant_for(prof, case["condition"], plan)
-    compiled = load_compiled(plan.controller_file) if kind != "analytical" else None
+    compiled = load_compiled(plan.controller_file) if kind.startswith("neural") or kind == "long" else None
 
     def controller():
         if compiled is None:
@@ -127,7 +129,7 @@ def run_case(case: dict) -> dict:
                 break
         out.update(long=per, blocks=blocks, stats=term.stats(), wall_s=time.perf_counter() - t0)
         return out
-    if kind == "neural+adapt":
+    if kind.endswith("+adapt"):
         cfg = AdaptiveConfig(**{"seed": seed, **plan.adapt})
         term = make_adaptive_term(robot, prof, cfg, compiled=compiled, control_period=pcfg.control_period)
         host = [term]
@@ -247,7 +249,7 @@ def _long_summary(r: dict, plan: AdaptationPlan) -> dict:
     return {"reaches": int(hold.size), "robot_time_s": r["blocks"][-1]["robot_time_s"] if r["blocks"] else 0.0,
             "hold_m": hold.tolist(), "rmse_m": r["long"]["rmse_m"], "hold_quarter_median_m": quarters,
             "drift_last_over_second_quarter": quarters[-1] / quarters[1] if len(quarters) == 4 else None,
-            "decoder_norm_per_block": norms,
+            "decoder_norm_per_block": norms, "block_reaches": [b["reaches"] for b in r["blocks"]],
             "decoder_norm_growth_second_half": norms[-1] / norms[len(norms) // 2] if len(norms) >= 2 else None,
             "max_abs_torque_nm": r["stats"]["max_abs_torque_nm"],
             "diverged": any(b["diverged"] for b in r["blocks"])}
@@ -268,7 +270,7 @@ def learning_curve_figure(doc: dict, out: Path) -> list[Path]:
     long = summ.get("long")
     ncol = len(conds) + (long is not None)
     fig, axs = plt.subplots(2, ncol, figsize=(5.5 * ncol, 7), squeeze=False, sharex="col")
-    colors = {"analytical": "k", "neural": "C0", "neural+adapt": "C3"}
+    colors = {"analytical": "k", "neural": "C0", "neural+adapt": "C3", "analytical+adapt": "C2"}
     n_train = plan["train_reaches"]
     for col, cond in enumerate(conds):
         for row, (key, label) in enumerate((("rmse_m", "per-reach RMSE (mm)"), ("hold_m", "hold offset (mm)"))):
@@ -309,7 +311,7 @@ def learning_curve_figure(doc: dict, out: Path) -> list[Path]:
         ax.legend(fontsize=8)
         ax.set_title(f"long run: {long['robot_time_s']:.0f} s of robot time, learning on", fontsize=10)
         ax = axs[1, -1]
-        blocks = np.arange(1, len(long["decoder_norm_per_block"]) + 1) * plan["long_block"]
+        blocks = long["block_reaches"]
         ax.plot(blocks, long["decoder_norm_per_block"], "o-", ms=3, color="C3")
         ax.set_ylabel("decoder norm ||D|| (N m / Hz)")
         ax.set_xlabel("reach")

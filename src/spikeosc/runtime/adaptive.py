@@ -56,14 +56,20 @@ from spikeosc.signal.transport import transport_pop, transport_push
 class AdaptiveConfig:
     """Settings of the adaptive pool. Units: s, rad/s, 1/s.
 
-    neurons       1000: DeWolf et al. used 1000 neurons for a 2n-dimensional (q, qdot) input;
-                  measured on Neurobot (friction, 3 seeds) see `learning_rate`.
+    neurons       1000: DeWolf et al. (2016) used 1000 neurons for the (q, qdot) input of an
+                  arm; PES is normalized by N <a^2>, so N sets the resolution of what is learned
+                  over the input box (and the host's cost, O(N n) per control step), not the rate.
     neuron        the neuron model's name; None: the robot's controller model (the compiled
                   file's), or "qif" (Neurogrid's) where there is no file.
     learning_rate kappa [1/s], the rate at which the learned torque follows the PD's residual
-                  command (module docstring, step 5). The PD closes Neurobot's position loop at
-                  5-11 rad/s (`control.osc.Gains`); an integrator well below that bandwidth
-                  (kappa = 1/s) leaves its damping intact. Measured in `benchmarks/adaptation.py`.
+                  command (module docstring, step 5): at a held state PES acts as an integral
+                  term of gain kappa kp beside the PD. The PD (kp 60 N/m, kv 24 N s/m, task
+                  inertia up to 2.4 kg on Neurobot) plus an integrator is stable while kappa <
+                  kv / lambda_max = 10/s, less the filter's and the transport's delay. Measured
+                  (Neurobot, friction, seed 0, 6 reaches, `tune` runs of issue 16): kappa 5 holds
+                  at 0.72/0.50/0.40 mm (x/y/z, fixed neural 1.93/1.68/1.97); 7 and 10 grow
+                  oscillations over the reaches (torques up to 5.7 and 12.8 N m, holds back up
+                  to 1.2 and 1.8 mm); 20 is unstable. 5/s is the largest that stayed stable.
     filter_tau    host filter of each neuron's spikes [s]: the network's 20 ms
                   (`runtime.controller.DEFAULT_FILTER_TAU`), chosen by its reaching sweep; the
                   activities then carry the same delay as the controller's torques.
@@ -71,7 +77,8 @@ class AdaptiveConfig:
                   its joints at up to 0.12/0.19/0.29 rad/s (99th percentile 0.11/0.18/0.22;
                   measured, analytical controller, 4 reaches, 0.3 kg payload); 0.5 rad/s keeps
                   those inside the box with room for overshoot and the velocity estimate's
-                  encoder noise.
+                  encoder noise; 0.25 (measured as for `learning_rate`, kappa 5) clipped 15 % of
+                  the inputs and held at 0.96/0.50/1.24 mm against 0.72/0.50/0.40.
     decay         decoder leak [1/s] (0: none): d -= decay T d each step, a bound on what the
                   decoders can drift to if the training signal never averages to zero.
     seed          draws of the pool's neurons and encoders, and their initial states.
@@ -81,7 +88,7 @@ class AdaptiveConfig:
 
     neurons: int = 1000
     neuron: str | None = None
-    learning_rate: float = 1.0
+    learning_rate: float = 5.0
     filter_tau: float = DEFAULT_FILTER_TAU
     speed_range: float = 0.5
     decay: float = 0.0
