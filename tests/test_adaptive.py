@@ -173,3 +173,22 @@ def test_reach_adapt_flags_through_the_console_script(small_file, tmp_path):
                         (("--adapt", "--controller", "analytical"), "--controller neural")):
         r = spikeosc("reach", "--reaches", "1", "--out", tmp_path / "bad", *args)
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
+
+
+def test_adapt_bench_writes_the_table_json_and_figure(tmp_path):
+    out = tmp_path / "bench"
+    r = spikeosc("adapt-bench", "--seeds", "0", "--reaches", "1", "--train-reaches", "1",
+                 "--conditions", "error", "--controllers", "analytical,analytical+adapt",
+                 "--adapt-neurons", "300", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "error" in r.stdout and "analytical+adapt" in r.stdout
+    doc = json.loads((out / "adaptation.json").read_text())
+    e = doc["summary"]["error/analytical+adapt"]
+    assert e["train_reaches"] == 1 and len(e["hold_m"]["curve"]["median"]) == 2
+    assert doc["plan"]["payload_kg"] == 0.3 and doc["plan"]["mass_scale"] == pytest.approx(1.2)
+    assert (out / "adaptation.png").stat().st_size > 10_000
+    assert len((out / "cases.jsonl").read_text().splitlines()) == 2
+    for args, words in ((("--seeds", "x"), "--seeds"), (("--controllers", "pid"), "--controllers"),
+                        (("--payload", "-0.1"), "--payload")):
+        r = spikeosc("adapt-bench", "--out", tmp_path / "bad", *args)
+        assert r.returncode == 2 and words in r.stderr, (args, r.stderr)

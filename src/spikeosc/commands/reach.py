@@ -182,6 +182,10 @@ def _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file, opts
         stdout.print_json(to_json(doc)) if stdout.is_terminal else print(to_json(doc))
     else:
         stdout.print(metrics_table(result.metrics, f"reach: {rm.name}, {controller} controller"))
+        if "adaptive" in result.metrics:
+            a = result.metrics["adaptive"]
+            stderr.print(f"adaptive pool: {a['neurons']} {a['neuron']} neurons, trained {a['trained_s']:.0f} s, "
+                         f"largest torque {max(a['max_abs_torque_nm']):.3f} N m; learned decoders in {out}/controller.npz")
         stderr.print(f"wrote {out}/metrics.json, log.npz, trajectory.png/svg, paths3d.png/svg")
     if result.metrics.get("diverged"):
         raise RunFailed(f"the run was stopped at t = {result.metrics['diverged_at_s']:.3f} s: "

@@ -206,8 +206,11 @@ def targets(summary: dict) -> dict:
     return out
 
 
-def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None) -> dict:
-    """Every case of the plan (steps 1-5); returns the JSON-able document."""
+def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None, partial: Path | None = None) -> dict:
+    """Every case of the plan (steps 1-6); returns the JSON-able document. With `partial`, each
+    case's result is appended to that file (one JSON line) as it ends, so a run that is stopped
+    keeps what it finished."""
+    from spikeosc.experiments.io import to_json
     from spikeosc.experiments.parallel import run_parallel
 
     cases = [{"plan": plan.to_dict(), "condition": c, "controller": k, "seed": s}
@@ -219,6 +222,9 @@ def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None) -> dict
 
     def done(key, result):
         results.append(result)
+        if partial is not None:
+            with open(partial, "a") as fh:
+                fh.write(to_json(result, indent=None) + "\n")
         if on_done is not None:
             on_done(key, len(results) + len(failures), len(cases))
 
@@ -360,7 +366,8 @@ def run_benchmark(plan: AdaptationPlan, out: Path, workers: int = 1, on_done=Non
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    doc = run_adaptation(plan, workers=workers, on_done=on_done)
+    (out / "cases.jsonl").unlink(missing_ok=True)
+    doc = run_adaptation(plan, workers=workers, on_done=on_done, partial=out / "cases.jsonl")
     doc["wall_s"] = time.perf_counter() - t0
     figs = learning_curve_figure(doc, out)
     doc["files"] = [str(out / "adaptation.json"), *map(str, figs)]
