@@ -44,8 +44,6 @@ def adapt_bench(
     out: Path = typer.Option(Path("out/adaptation"), help="directory for adaptation.json and the figure"),
 ) -> None:
     """Adaptive spiking control: learning curves and the issue's targets."""
-    from dataclasses import replace
-
     from spikeosc.commands.robot_options import adaptive_config, with_model_error
     from spikeosc.experiments.adaptation import ALL_CONTROLLERS, AdaptationPlan, run_benchmark
     from spikeosc.robots.model import RobotModel
