@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from spikeosc.experiments.adaptation import section_from
 from spikeosc.experiments.neural import NeuralOptions, compile_for, load_compiled
 from spikeosc.nef.compiled import CompiledController, CompiledFileError
 from spikeosc.robots.profile import robot_profile
@@ -188,6 +189,10 @@ def test_adapt_bench_writes_the_table_json_and_figure(tmp_path):
     assert doc["plan"]["payload_kg"] == 0.3 and doc["plan"]["mass_scale"] == pytest.approx(1.2)
     assert (out / "adaptation.png").stat().st_size > 10_000
     assert len((out / "cases.jsonl").read_text().splitlines()) == 2
+    # The report's section from the same document: the table's rows and the figure beside it.
+    sec = section_from(doc, out, root=tmp_path)
+    assert [r[:2] for r in sec["tables"][0]["rows"]] == [["error", "analytical"], ["error", "analytical+adapt"]]
+    assert (tmp_path / sec["figures"][0]["file"]).is_file() and sec["command"].startswith("spikeosc adapt-bench")
     for args, words in ((("--seeds", "x"), "--seeds"), (("--controllers", "pid"), "--controllers"),
                         (("--payload", "-0.1"), "--payload")):
         r = spikeosc("adapt-bench", "--out", tmp_path / "bad", *args)

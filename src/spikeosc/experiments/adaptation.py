@@ -403,26 +403,37 @@ def report_section(out_dir: Path, quick: bool = False, root: Path | None = None,
                         profile=prof).save(controller_file)
     plan = replace(base, controller_file=str(controller_file))
     doc = run_benchmark(plan, out_dir, workers=workers)
+    return section_from(doc, out_dir, root)
+
+
+def section_from(doc: dict, out_dir: Path, root: Path | None = None) -> dict:
+    """The report section (see `report_section`) from a finished study's document, whose figure
+    is out_dir/adaptation.png."""
     from spikeosc.runtime.adaptive import AdaptiveConfig
 
+    out_dir = Path(out_dir)
+    root = out_dir if root is None else Path(root)
+    plan = _plan(doc["plan"])
     png = out_dir / "adaptation.png"
     tg = doc["targets"]
     text = (f"An adaptive pool of {plan.adapt.get('neurons', AdaptiveConfig().neurons)} spiking neurons over (q, qdot), on the "
             "controller's neuron model and signal path, whose decoders learn online (PES) from the PD's "
             f"joint-space command J^T f*. Trained for {doc['training_time_s']:.0f} s of robot time "
             f"({plan.train_reaches} reaches to other goals), then tested, still learning, on the fixed "
-            "controllers' goals. Targets: " + "; ".join(f"{k} = {_fmt(v)}" for k, v in tg.items()) + ".")
-    flags = (f"--seeds {','.join(map(str, plan.seeds))} --reaches {plan.test_reaches} "
+            "controllers' goals." + ("" if not tg else " Targets: " + "; ".join(f"{k} = {_fmt(v)}" for k, v in tg.items()) + "."))
+    flags = (f"--robot {plan.robot} --seeds {','.join(map(str, plan.seeds))} --reaches {plan.test_reaches} "
              f"--train-reaches {plan.train_reaches} --conditions {','.join(plan.conditions)} "
-             f"--long-reaches {plan.long_reaches}")
+             f"--controllers {','.join(plan.controllers)} --payload {plan.payload_kg:g} "
+             f"--model-error {(plan.mass_scale - 1) * 100:g} --long-reaches {plan.long_reaches}")
+    cfile = f"--controller-file {plan.controller_file} " if plan.controller_file else ""
     return {"title": "Beyond the paper: adaptive spiking control", "status": "ok" if not doc["failures"] else "failed",
             "error": "; ".join(f"{k}: {v}" for k, v in doc["failures"].items()),
             "text": text, "tables": [targets_table(doc)],
             "figures": [{"file": png.relative_to(root).as_posix(),
                          "caption": "Per-reach RMSE and hold offset over reaches (median and 95 % CI over "
                                     "seeds), with and without the adaptive pool."}],
-            "command": f"spikeosc adapt-bench --controller-file {controller_file} {flags} --out {out_dir}",
-            "wall_s": doc["wall_s"], "targets": tg}
+            "command": f"spikeosc adapt-bench {cfile}{flags} --out {out_dir}",
+            "wall_s": doc.get("wall_s", 0.0), "targets": tg}
 
 
 def _fmt(v) -> str:
