@@ -81,6 +81,8 @@ class AdaptiveConfig:
                   the inputs and held at 0.96/0.50/1.24 mm against 0.72/0.50/0.40.
     decay         decoder leak [1/s] (0: none): d -= decay T d each step, a bound on what the
                   decoders can drift to if the training signal never averages to zero.
+    velocity      qdot among the pool's inputs (False: q alone, the pool then learns torques
+                  of the posture only: gravity, payload, the friction a hold needs).
     seed          draws of the pool's neurons and encoders, and their initial states.
     frozen        no learning (the decoders stay as loaded).
     input_mode    the encoder FPGA's spike generation (QIF), as the network's.
@@ -92,6 +94,7 @@ class AdaptiveConfig:
     filter_tau: float = DEFAULT_FILTER_TAU
     speed_range: float = 0.5
     decay: float = 0.0
+    velocity: bool = True
     seed: int = 0
     frozen: bool = False
     input_mode: str = "deterministic"
@@ -134,7 +137,7 @@ def draw_pool(n: int, lo, hi, cfg: AdaptiveConfig, neuron: str = "qif",
     mean_sq = float(np.mean(rates**2))
     if not mean_sq > 0:
         raise ValueError("the adaptive pool is silent over its whole input box")
-    names = tuple(f"q{i}" for i in range(n)) + tuple(f"dq{i}" for i in range(n))
+    names = tuple(f"q{i}" for i in range(n)) + tuple(f"dq{i}" for i in range(d - n))
     return CompiledAdaptive(
         inputs=names, outputs=tuple(f"tau{i}" for i in range(n)), lo=lo, hi=hi, encoders=enc,
         neuron=neuron, neuron_config=model.config(), params=params,
@@ -199,10 +202,12 @@ def adaptive_period(kind, input_mode, dt, n_sub, x, lo, inv_half, enc, g, c, S, 
     return clipped
 
 
-def input_box(profile, n: int, speed_range: float) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) of the pool's inputs (q, qdot): the profile's neural domain, +-speed_range."""
-    lo = np.concatenate([np.asarray(profile.domain_lo, dtype=float), np.full(n, -speed_range)])
-    hi = np.concatenate([np.asarray(profile.domain_hi, dtype=float), np.full(n, speed_range)])
+def input_box(profile, n: int, speed_range: float, velocity: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of the pool's inputs (q, and qdot with `velocity`): the profile's neural
+    domain, +-speed_range."""
+    k = n if velocity else 0
+    lo = np.concatenate([np.asarray(profile.domain_lo, dtype=float), np.full(k, -speed_range)])
+    hi = np.concatenate([np.asarray(profile.domain_hi, dtype=float), np.full(k, speed_range)])
     return lo, hi
 
 
@@ -227,9 +232,10 @@ class AdaptiveTerm:
         self.config = config
         self.batch = int(batch)
         self.n = len(pool.outputs)
-        if self.n != robot.n or len(pool.inputs) != 2 * robot.n:
+        if self.n != robot.n or len(pool.inputs) not in (robot.n, 2 * robot.n):
             raise ValueError(f"the adaptive pool has {len(pool.inputs)} inputs and {self.n} outputs; "
-                             f"robot {robot.name!r} needs {2 * robot.n} and {robot.n}")
+                             f"robot {robot.name!r} needs {robot.n} or {2 * robot.n} and {robot.n}")
+        self.velocity = len(pool.inputs) == 2 * robot.n  # the pool's own inputs decide
         self.model = pool.model()
         self.dt = float(dt)
         self.n_sub = transport.steps_of(control_period, dt, "control_period")
@@ -304,7 +310,7 @@ class AdaptiveTerm:
     def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
         q = np.atleast_2d(np.asarray(q, dtype=np.float64))
         qdot = np.atleast_2d(np.asarray(qdot, dtype=np.float64))
-        x = np.ascontiguousarray(np.concatenate([q, qdot], axis=1))
+        x = np.ascontiguousarray(np.concatenate([q, qdot], axis=1) if self.velocity else q)
         learn = self.learning and f is not None
         train = self.training_signal(q, np.atleast_2d(f)) if learn else np.zeros((self.batch, self.n))
         T = self.control_period
@@ -346,6 +352,6 @@ def make_adaptive_term(robot, profile, config: AdaptiveConfig, *, compiled=None,
     if section is None:
         neuron = config.neuron or (compiled.pools[0].neuron if compiled is not None else "qif")
         ncfg = compiled.pools[0].neuron_config if (compiled is not None and neuron == compiled.pools[0].neuron) else None
-        lo, hi = input_box(profile, robot.n, config.speed_range)
+        lo, hi = input_box(profile, robot.n, config.speed_range, config.velocity)
         section = draw_pool(robot.n, lo, hi, config, neuron=neuron, neuron_config=ncfg)
     return AdaptiveTerm(robot, section, config, batch=batch, control_period=control_period, **runtime)
