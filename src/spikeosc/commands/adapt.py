@@ -41,6 +41,9 @@ def adapt_bench(
     adapt_rate: float = typer.Option(None, "--adapt-rate", help="learning rate kappa (1/s)"),
     adapt_neurons: int = typer.Option(None, "--adapt-neurons", help="adaptive pool neurons"),
     workers: int = typer.Option(1, help="worker processes"),
+    reuse: Path = typer.Option(None, help="an earlier adaptation.json: its analytical and neural cases of the "
+                               "same robot, reaches, plants and controller file are taken, not run again"),
+    velocity: bool = typer.Option(False, "--velocity/--no-velocity", help="qdot among the adaptive pool's inputs (default: q alone)"),
     out: Path = typer.Option(Path("out/adaptation"), help="directory for adaptation.json and the figure"),
 ) -> None:
     """Adaptive spiking control: learning curves and the issue's targets."""
@@ -67,6 +70,17 @@ def adapt_bench(
         adapt["learning_rate"] = acfg.learning_rate
     if adapt_neurons is not None:
         adapt["neurons"] = acfg.neurons
+    if velocity:
+        adapt["velocity"] = True
+    earlier = None
+    if reuse is not None:
+        import json
+
+        try:
+            earlier = json.loads(Path(reuse).read_text())
+            earlier["plan"], earlier["runs"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise UserError(f"--reuse {reuse}: not an adaptation.json ({exc})") from None
     try:
         rm = RobotModel.builtin(robot)
     except (KeyError, ValueError, FileNotFoundError) as exc:
@@ -100,7 +114,8 @@ def adapt_bench(
                           controller_file=None if controller_file is None else str(controller_file), adapt=adapt, long_reaches=long_reaches)
     n = len(plan.conditions) * len(plan.controllers) * len(plan.seeds) + (long_reaches > 0)
     with progress_bar("adaptation cases", n) as update:
-        doc = run_benchmark(plan, out, workers=workers, on_done=lambda key, k, total: update(k, total))
+        doc = run_benchmark(plan, out, workers=workers, on_done=lambda key, k, total: update(k, total),
+                            reuse=earlier)
     table = Table(title=f"adapt-bench: {robot}, {len(seed_list)} seeds x {reaches} reaches, "
                         f"{doc['training_time_s']:.0f} s of training")
     for c in ("plant", "controller", "hold x/y/z (mm)", "hold median [CI] (mm)", "RMSE median [CI] (mm)"):

@@ -70,6 +70,8 @@ def reach(
                                "OUT/controller.npz, and a --controller-file with learned decoders starts from them"),
     adapt_rate: float = typer.Option(None, "--adapt-rate", help="the adaptive pool's learning rate kappa (1/s), default 1"),
     adapt_neurons: int = typer.Option(None, "--adapt-neurons", help="neurons of a new adaptive pool, default 1000"),
+    adapt_velocity: bool = typer.Option(False, "--adapt-velocity", help="qdot among a new adaptive pool's inputs "
+                                        "(default q alone; see AdaptiveConfig.velocity)"),
     adapt_freeze: bool = typer.Option(False, "--adapt-freeze", help="run the adaptive pool without learning "
                                       "(the decoders stay as the --controller-file has them)"),
     controller_file: Path = typer.Option(None, help="compiled controller (spikeosc build); default: build one now"),
@@ -121,11 +123,11 @@ def reach(
         raise UserError(str(exc)) from None
     pcfg = replace(pcfg, sensor_fault_rate=float(sensor_fault_rate), fault_seed=int(seed))
     pcfg = with_model_error(pcfg, payload, model_error)
-    if (adapt_rate is not None or adapt_neurons is not None or adapt_freeze) and not adapt:
-        raise UserError("--adapt-rate, --adapt-neurons and --adapt-freeze need --adapt")
+    if (adapt_rate is not None or adapt_neurons is not None or adapt_freeze or adapt_velocity) and not adapt:
+        raise UserError("--adapt-rate, --adapt-neurons, --adapt-velocity and --adapt-freeze need --adapt")
     if adapt and controller != "neural":
         raise UserError("--adapt needs --controller neural (the adaptive pool joins the spiking network)")
-    acfg = adaptive_config(adapt_rate, adapt_neurons, adapt_freeze, seed) if adapt else None
+    acfg = adaptive_config(adapt_rate, adapt_neurons, adapt_freeze, seed, adapt_velocity) if adapt else None
     if controller == "neural":
         from spikeosc.experiments.neural import NeuralOptions
 

@@ -110,12 +110,13 @@ def with_model_error(pcfg, payload: float | None, model_error_pct: float | None)
     return replace(pcfg, **changes) if changes else pcfg
 
 
-def adaptive_config(rate: float | None, neurons: int | None, freeze: bool, seed: int):
-    """`--adapt` with `--adapt-rate`, `--adapt-neurons`, `--adapt-freeze` as an AdaptiveConfig,
-    checked before any work."""
+def adaptive_config(rate: float | None, neurons: int | None, freeze: bool, seed: int,
+                    velocity: bool = False):
+    """`--adapt` with `--adapt-rate`, `--adapt-neurons`, `--adapt-freeze`, `--adapt-velocity`
+    as an AdaptiveConfig, checked before any work."""
     from spikeosc.runtime.adaptive import AdaptiveConfig
 
-    changes = {"seed": int(seed), "frozen": bool(freeze)}
+    changes = {"seed": int(seed), "frozen": bool(freeze), "velocity": bool(velocity)}
     if rate is not None:
         changes["learning_rate"] = float(rate)
     if neurons is not None:

@@ -206,10 +206,29 @@ def targets(summary: dict) -> dict:
     return out
 
 
-def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None, partial: Path | None = None) -> dict:
+# What a fixed controller's case depends on: a case of an earlier document with these equal is
+# the same deterministic run (the adaptive pool's settings do not enter it).
+FIXED_CASE_KEYS = ("robot", "test_reaches", "payload_kg", "mass_scale", "controller_file")
+
+
+def reusable(plan: AdaptationPlan, earlier: dict | None) -> dict:
+    """{(condition, controller, seed): result} of `earlier`'s fixed-controller cases (analytical,
+    neural) that this plan would run again identically (FIXED_CASE_KEYS equal)."""
+    if not earlier:
+        return {}
+    old = earlier["plan"]
+    if any(old.get(k) != getattr(plan, k) for k in FIXED_CASE_KEYS):
+        return {}
+    return {(r["case"]["condition"], r["case"]["controller"], r["case"]["seed"]): r
+            for r in earlier.get("runs", []) if r["case"]["controller"] in ("analytical", "neural")}
+
+
+def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None, partial: Path | None = None,
+                   reuse: dict | None = None) -> dict:
     """Every case of the plan (steps 1-6); returns the JSON-able document. With `partial`, each
     case's result is appended to that file (one JSON line) as it ends, so a run that is stopped
-    keeps what it finished."""
+    keeps what it finished. `reuse` (an earlier document) supplies the fixed controllers' cases
+    that `reusable` finds, instead of running them again; the document lists them in "reused"."""
     from spikeosc.experiments.io import to_json
     from spikeosc.experiments.parallel import run_parallel
 
@@ -218,7 +237,11 @@ def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None, partial
     if plan.long_reaches > 0:  # first: the longest task
         cases.insert(0, {"plan": plan.to_dict(), "condition": "friction", "controller": "long",
                          "seed": plan.seeds[0]})
-    results, failures = [], {}
+    taken = reusable(plan, reuse)
+    kept = [taken[(c["condition"], c["controller"], c["seed"])] for c in cases
+            if (c["condition"], c["controller"], c["seed"]) in taken]
+    cases = [c for c in cases if (c["condition"], c["controller"], c["seed"]) not in taken]
+    results, failures = list(kept), {}
 
     def done(key, result):
         results.append(result)
@@ -226,12 +249,12 @@ def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None, partial
             with open(partial, "a") as fh:
                 fh.write(to_json(result, indent=None) + "\n")
         if on_done is not None:
-            on_done(key, len(results) + len(failures), len(cases))
+            on_done(key, len(results) - len(kept) + len(failures), len(cases))
 
     def failed(key, reason):
         failures[key] = reason
         if on_done is not None:
-            on_done(key, len(results) + len(failures), len(cases))
+            on_done(key, len(results) - len(kept) + len(failures), len(cases))
 
     tasks = [(f"{c['condition']}/{c['controller']}/{c['seed']}", run_case, (c,)) for c in cases]
     run_parallel(tasks, workers=workers, on_done=done, on_failed=failed)
@@ -243,7 +266,8 @@ def run_adaptation(plan: AdaptationPlan, workers: int = 1, on_done=None, partial
         summary["long"] = _long_summary(long[0], plan)
     seg = results[0]["segment_s"] if results else 6.0
     return {"plan": plan.to_dict(), "training_time_s": plan.train_reaches * seg, "segment_s": seg,
-            "summary": summary, "targets": targets(summary), "runs": results + long, "failures": failures}
+            "summary": summary, "targets": targets(summary), "runs": results + long, "failures": failures,
+            "reused": ["/".join(map(str, k)) for k in taken if k[2] in plan.seeds]}
 
 
 def _long_summary(r: dict, plan: AdaptationPlan) -> dict:
@@ -358,7 +382,7 @@ def targets_table(doc: dict) -> dict:
                     "Hold x/y/z: mean |offset| over seeds and test reaches."}
 
 
-def run_benchmark(plan: AdaptationPlan, out: Path, workers: int = 1, on_done=None) -> dict:
+def run_benchmark(plan: AdaptationPlan, out: Path, workers: int = 1, on_done=None, reuse: dict | None = None) -> dict:
     """Steps 1-6, then adaptation.json and the learning-curve figure under `out`; returns the
     document (with "files" and "wall_s")."""
     from spikeosc.experiments.io import to_json
@@ -367,7 +391,7 @@ def run_benchmark(plan: AdaptationPlan, out: Path, workers: int = 1, on_done=Non
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     (out / "cases.jsonl").unlink(missing_ok=True)
-    doc = run_adaptation(plan, workers=workers, on_done=on_done, partial=out / "cases.jsonl")
+    doc = run_adaptation(plan, workers=workers, on_done=on_done, partial=out / "cases.jsonl", reuse=reuse)
     doc["wall_s"] = time.perf_counter() - t0
     figs = learning_curve_figure(doc, out)
     doc["files"] = [str(out / "adaptation.json"), *map(str, figs)]

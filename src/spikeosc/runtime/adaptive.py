@@ -6,8 +6,9 @@ A host term of the closed loop (`spikeosc.sim.loop.run_loop(..., host=[term])`):
 It is the dynamics adaptation of DeWolf et al. 2016 (Proc. R. Soc. B 283: 20162134) on this
 project's emulated substrate. Per robot and control period:
 
-  1. Scale the pool's inputs x = (q, qdot) into [-1, 1]: q by the neural domain of the robot's
-     profile (the compiled pools' box), qdot by +-`AdaptiveConfig.speed_range`; out-of-range
+  1. Scale the pool's inputs x = q (or (q, qdot), `AdaptiveConfig.velocity`) into [-1, 1]: q
+     by the neural domain of the robot's profile (the compiled pools' box), qdot by
+     +-`AdaptiveConfig.speed_range`; out-of-range
      values are clipped (the same scaling as `runtime.kernels.scale_inputs`).
   2. Drive u_i = g_i (e_i . s) + c_i, held for the period: the same neuron model, mismatch draws
      and encoder feed (for the Neurogrid QIF the encoder FPGA's input spikes) as the compiled
@@ -81,8 +82,16 @@ class AdaptiveConfig:
                   the inputs and held at 0.96/0.50/1.24 mm against 0.72/0.50/0.40.
     decay         decoder leak [1/s] (0: none): d -= decay T d each step, a bound on what the
                   decoders can drift to if the training signal never averages to zero.
-    velocity      qdot among the pool's inputs (False: q alone, the pool then learns torques
-                  of the posture only: gravity, payload, the friction a hold needs).
+    velocity      qdot among the pool's inputs; False (q alone): the pool learns torques of the
+                  posture only (gravity, payload, the friction a hold needs). With qdot the pool
+                  also learned from the PD's damping term -kv xdot, whose velocity estimate
+                  carries the encoders' quantization noise, correlated with the pool's own qdot
+                  input: on Neurobot with friction (kappa 5, 3 seeds, adapt-bench) its decoder
+                  norm grew linearly (0.0036 to 0.030 N m/Hz over 48 reaches), the holds came
+                  back to the fixed controller's after ~10 reaches and the 10-minute run
+                  diverged at 286 s. q alone, same goals (seed 0, 10 reaches): decoder norm
+                  3e-5 then 5e-5, against 2.9e-4 then 5.6e-4 with qdot (kappa 2) and 3.3e-4 then
+                  5.1e-4 (kappa 5, decay 0.05/s).
     seed          draws of the pool's neurons and encoders, and their initial states.
     frozen        no learning (the decoders stay as loaded).
     input_mode    the encoder FPGA's spike generation (QIF), as the network's.
@@ -94,7 +103,7 @@ class AdaptiveConfig:
     filter_tau: float = DEFAULT_FILTER_TAU
     speed_range: float = 0.5
     decay: float = 0.0
-    velocity: bool = True
+    velocity: bool = False
     seed: int = 0
     frozen: bool = False
     input_mode: str = "deterministic"
@@ -121,7 +130,8 @@ class AdaptiveConfig:
 
 def draw_pool(n: int, lo, hi, cfg: AdaptiveConfig, neuron: str = "qif",
               neuron_config: dict | None = None) -> CompiledAdaptive:
-    """A fresh adaptive pool over inputs (q_0..q_{n-1}, dq_0..dq_{n-1}) in the box [lo, hi]:
+    """A fresh adaptive pool over inputs (q_0..q_{n-1}, then dq_0..dq_{n-1} if lo has 2n
+    entries) in the box [lo, hi]:
     mismatch draws and random unit encoders as the compiled pools draw them (`model.sample`,
     `nef.encoders.random_encoders`), zero decoders, and <a^2> from the model's steady-state
     rates at 500 uniform points of the box."""
