@@ -440,7 +440,8 @@ def section_from(doc: dict, out_dir: Path, root: Path | None = None) -> dict:
     plan = _plan(doc["plan"])
     png = out_dir / "adaptation.png"
     tg = doc["targets"]
-    text = (f"An adaptive pool of {plan.adapt.get('neurons', AdaptiveConfig().neurons)} spiking neurons over (q, qdot), on the "
+    inputs = "(q, qdot)" if plan.adapt.get("velocity", AdaptiveConfig().velocity) else "q"
+    text = (f"An adaptive pool of {plan.adapt.get('neurons', AdaptiveConfig().neurons)} spiking neurons over {inputs}, on the "
             "controller's neuron model and signal path, whose decoders learn online (PES) from the PD's "
             f"joint-space command J^T f*. Trained for {doc['training_time_s']:.0f} s of robot time "
             f"({plan.train_reaches} reaches to other goals), then tested, still learning, on the fixed "
