@@ -197,3 +197,17 @@ def test_adapt_bench_writes_the_table_json_and_figure(tmp_path):
                         (("--payload", "-0.1"), "--payload")):
         r = spikeosc("adapt-bench", "--out", tmp_path / "bad", *args)
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
+
+
+def test_reuse_takes_only_identical_fixed_controller_runs():
+    from spikeosc.experiments.adaptation import AdaptationPlan, reusable
+
+    earlier = json.loads((Path(__file__).parents[1] / "docs/adaptation/neurobot_kappa5.json").read_text())
+    same = AdaptationPlan(**{k: earlier["plan"][k] for k in ("robot", "test_reaches", "payload_kg", "mass_scale",
+                                                              "controller_file")}, adapt={"velocity": False})
+    taken = reusable(same, earlier)
+    assert sorted({k[1] for k in taken}) == ["analytical", "neural"] and len(taken) == 12
+    assert taken[("friction", "neural", 0)]["test"]["hold_m"] == next(
+        r for r in earlier["runs"] if r["case"] == {"condition": "friction", "controller": "neural", "seed": 0})["test"]["hold_m"]
+    assert reusable(replace(same, test_reaches=same.test_reaches + 1), earlier) == {}
+    assert reusable(replace(same, payload_kg=0.5), earlier) == {}
