@@ -70,13 +70,16 @@ def run_reach(
     profile=None,
     recorders=(),
     backend: str = "auto",
+    host=(),
 ) -> ReachResult:
     """Run the reaching task. Goals come from `np.random.default_rng(seed)`; the run is deterministic.
 
     `profile` (spikeosc.robots.profile.RobotProfile) supplies the gains, the posture task and
-    where the damping is computed, in place of those three arguments. The episode runs on the
-    engine (`spikeosc.engine.run`): compiled unless a component has no compiled form (an on_step
-    hook, a Nengo controller), which `log["python_because"]` names."""
+    where the damping is computed, in place of those three arguments. `host` adds host terms
+    of the caller's (an adaptive pool, `spikeosc.runtime.adaptive.AdaptiveTerm`) after those.
+    The episode runs on the engine (`spikeosc.engine.run`): compiled unless a component has no
+    compiled form (an on_step hook, a Nengo controller, an adaptive pool), which
+    `log["python_because"]` names."""
     if profile is not None:
         gains, posture, damping_on_host = profile.gains, profile.posture, profile.damping_on_host
     traj = make_reach_trajectory(robot, reach, np.random.default_rng(seed))
@@ -88,6 +91,7 @@ def run_reach(
     terms = [] if posture is None else [PostureTask(robot, posture)]
     if damping_on_host:
         terms.append(TaskDamping(robot, gains.kv))
+    terms.extend(host)
     pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
     t0 = time.perf_counter()
     ep = engine.Episode(p, controller, pd, traj.duration, q_start, target=traj, host=terms,
