@@ -402,18 +402,26 @@ def run_benchmark(plan: AdaptationPlan, out: Path, workers: int = 1, on_done=Non
 # The report's plans: quick for a smoke run of the report, full for the issue's targets.
 QUICK_PLAN = AdaptationPlan(seeds=(0,), test_reaches=3, train_reaches=2, conditions=("friction",))
 FULL_PLAN = AdaptationPlan(seeds=(0, 1, 2), test_reaches=20, train_reaches=10, long_reaches=100)
+# the full reproduce report's: one seed, both conditions, a few minutes on 2 cores
+REPORT_PLAN = AdaptationPlan(seeds=(0,), test_reaches=8, train_reaches=5)
+PLANS = {"quick": QUICK_PLAN, "report": REPORT_PLAN, "full": FULL_PLAN}
 
 
-def report_section(out_dir: Path, quick: bool = False, root: Path | None = None,
+def report_section(out_dir: Path, quick: bool | str = False, root: Path | None = None,
                    controller_file: Path | None = None, workers: int = 1) -> dict:
-    """The reproduce report's "beyond the paper" section: runs the study (QUICK_PLAN or
-    FULL_PLAN) into `out_dir` and returns the section in the report's format (title, text,
-    tables, figures with paths relative to `root`, default out_dir; command; wall_s; targets).
-    Builds Neurobot's controller (seed 0) into out_dir unless a file is given."""
+    """The reproduce report's "beyond the paper" section: runs the study (`quick` a key of PLANS,
+    or True/False for QUICK_PLAN/FULL_PLAN) into `out_dir` and returns the section in the report's
+    format (title, text, tables, figures with paths relative to `root`, default out_dir; command;
+    wall_s; targets). Builds Neurobot's controller (seed 0) into out_dir unless a file is given."""
     out_dir = Path(out_dir)
     root = out_dir if root is None else Path(root)
     out_dir.mkdir(parents=True, exist_ok=True)
-    base = QUICK_PLAN if quick else FULL_PLAN
+    if isinstance(quick, str):
+        if quick not in PLANS:
+            raise ValueError(f"unknown adaptation plan {quick!r}; expected one of {', '.join(PLANS)}")
+        base = PLANS[quick]
+    else:
+        base = QUICK_PLAN if quick else FULL_PLAN
     if controller_file is None:
         from spikeosc.experiments.neural import NeuralOptions, compile_for
         from spikeosc.robots.model import RobotModel

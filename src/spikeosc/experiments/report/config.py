@@ -110,6 +110,10 @@ class ReproduceConfig:
     bench_sections: tuple[str, ...] = ("network", "loop", "build", "scaling")
     bench_quick: bool = False
     neural: NeuralOptions = field(default_factory=NeuralOptions)
+    # the "beyond the paper" stage's adaptation study (experiments.adaptation): "report" (1 seed,
+    # friction and model error, minutes), "quick" (1 seed, friction, 3 reaches) or "none"; the
+    # issue's full study (3 seeds x 20 reaches, hours here) is `spikeosc adapt-bench`
+    adaptation: str = "report"
 
     @classmethod
     def full(cls) -> "ReproduceConfig":
@@ -118,13 +122,13 @@ class ReproduceConfig:
     @classmethod
     def quick(cls) -> "ReproduceConfig":
         return cls(name="quick", seeds=(0,), reaches=3, raster_reaches=2, draw_duration=7.0, video=True,
-                   bench_sections=("network", "scaling"), bench_quick=True)
+                   bench_sections=("network", "scaling"), bench_quick=True, adaptation="quick")
 
     @classmethod
     def tiny(cls) -> "ReproduceConfig":
         """Seconds, not minutes: small LIF pools with closed-form tuning; for the report's tests."""
         return cls(name="tiny", neurons=(16, 32), seeds=(0,), reaches=1, raster_reaches=1, draw_duration=2.0,
-                   video=False, bench_sections=(), bench_quick=True,
+                   video=False, bench_sections=(), bench_quick=True, adaptation="none",
                    neural=NeuralOptions(neuron="lif", encoders="random", tuning="analytic", decode="quantized"))
 
     @property

@@ -16,7 +16,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from spikeosc.experiments.io import write_json
-from spikeosc.experiments.report import controller, draw, factorization, reach, speed, sweep
+from spikeosc.experiments.report import beyond, controller, draw, factorization, reach, speed, sweep
 from spikeosc.experiments.report.common import Run, load_avg, machine_info, shell_path
 from spikeosc.experiments.report.config import (NORMALIZATION, PAPER_CLAIMS, REPORT_VERSION, Progress,
                                                 ReportError, ReproduceConfig)
@@ -40,9 +40,10 @@ def check_report(run: Run) -> None:
                           f"({first_difference(have, want)}); use another --out or remove it")
 
 
-STAGES = ("factorization", "controller", "sweep", "reach", "draw", "speed")
+STAGES = ("factorization", "controller", "sweep", "reach", "draw", "speed", "beyond")
 STAGE_FUNCTIONS = {"factorization": factorization.factorization, "controller": controller.controller,
-                   "sweep": sweep.sweep, "reach": reach.reach, "draw": draw.draw, "speed": speed.speed}
+                   "sweep": sweep.sweep, "reach": reach.reach, "draw": draw.draw, "speed": speed.speed,
+                   "beyond": beyond.beyond}
 
 
 def reproduce(out: str | os.PathLike, cfg: ReproduceConfig, progress: Progress | None = None,
