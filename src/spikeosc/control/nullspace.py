@@ -12,6 +12,11 @@ acceleration, so it leaves the position task untouched whatever its gains. It ru
 not in neurons: it needs M(q) and J(q) at the measured state, which the host's model has (the
 host already evaluates J for the PD law's xdot), and its damping must not pass through the
 network's delay. The spiking network computes the position task's torques.
+
+With the pose task (`task="pose"`) the filter uses the 6 x n Jacobian and the 6-D Lambda: on a
+7-joint arm one joint-space direction is left (the elbow's swivel about the shoulder-wrist
+line), and the posture PD acts in it alone. Lambda here is the same (J M^-1 J^T)^-1 that the
+inertia law uses (`control.osc.task_inertia`), so the filter is consistent with either law.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from spikeosc.control.osc import task_jacobian
 
 
 @dataclass(frozen=True)
@@ -36,8 +43,9 @@ class PostureGains:
 class PostureTask:
     """tau_null for B robots: __call__(q, qdot) -> (B, n), the projected posture PD."""
 
-    def __init__(self, robot, gains: PostureGains):
+    def __init__(self, robot, gains: PostureGains, task: str = "position"):
         self.robot = robot
+        self.task = task
         self.gains = gains
         self.kp = np.asarray(gains.kp, dtype=float)
         self.kd = np.asarray(gains.kd, dtype=float)
@@ -53,7 +61,7 @@ class PostureTask:
         n = q.shape[1]
         for b in range(q.shape[0]):
             M = self.robot.mass_matrix(q[b])
-            J = self.robot.jacobian(q[b])
+            J = task_jacobian(self.robot, q[b], self.task)
             Minv_Jt = np.linalg.solve(M, J.T)
             Lam = np.linalg.pinv(J @ Minv_Jt)  # pinv: an arm that cannot move along every axis
             Jbar = Minv_Jt @ Lam

@@ -63,6 +63,84 @@ class TaskPD:
         return self.clipped_steps / self.steps if self.steps else 0.0
 
 
+@dataclass(frozen=True)
+class OrientationGains:
+    """Orientation PD of the pose task: stiffness (N m/rad), damping (N m s/rad), moment clip (N m).
+
+    Sized from the rotational block of the 6-D task inertia at the nominal posture by the same
+    rule as the position gains (robots.profile.derived_orientation_gains): the heaviest
+    rotational direction at the position task's bandwidth, critically damped, and the clip
+    admitting ORIENT_SPAN_RAD of error; one stiffness for all three axes, so the commanded
+    moment is parallel to the rotation error and the error decays about a fixed axis."""
+
+    ko: float
+    kw: float
+    moment_limit: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def orientation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The rotation vector (world axes, rad) of R_des R^T: the axis-angle rotation that takes the
+    current orientation R to the desired one, angle in [0, pi] (the matrix logarithm).
+
+    A moment k e about it (with the damping) turns the end effector toward R_des along the
+    shortest rotation; |e| is the orientation error reported (rad). Unlike a quaternion's vector
+    part (sin(angle/2) axis) it stays proportional to the angle for large errors."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(np.asarray(R_des) @ np.asarray(R).T).as_rotvec()
+
+
+class PosePD:
+    """The pose task's f* (B, 6): [kp (x_des - x) - kv xdot, ko e - kw omega], each half clipped
+    to its limit; e = orientation_error(R_des, R). It measures x, R, xdot and omega itself from
+    the measured q and qdot (the loop asks it through `command`), and keeps the last step's
+    orientation error |e| (B,) for the log. R_des is one orientation held through the episode
+    (the trajectory's)."""
+
+    dim = 6
+
+    def __init__(self, robot: RobotModel, gains: Gains, orientation: OrientationGains,
+                 R_des: np.ndarray):
+        self.robot = robot
+        self.gains = gains
+        self.orientation = orientation
+        self.R_des = np.asarray(R_des, dtype=float)
+        self.kp = np.asarray(gains.kp, dtype=float)
+        self.kv = np.asarray(gains.kv, dtype=float)
+        self.limit = np.array([gains.force_limit] * 3 + [orientation.moment_limit] * 3)
+        self.steps = 0
+        self.clipped_steps = 0
+        self.clipped_components = np.zeros(6, dtype=np.int64)
+        self.last_orientation_error = np.zeros(1)
+
+    def command(self, q: np.ndarray, qdot: np.ndarray, x_des: np.ndarray) -> np.ndarray:
+        q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
+        x_des = np.broadcast_to(np.asarray(x_des, dtype=float), (q.shape[0], 3))
+        f = np.empty((q.shape[0], 6))
+        err = np.empty(q.shape[0])
+        o = self.orientation
+        for b in range(q.shape[0]):
+            x, R, J6 = self.robot.pose_terms(q[b])
+            v = J6 @ qdot[b]
+            e = orientation_error(self.R_des, R)
+            err[b] = float(np.linalg.norm(e))
+            f[b, :3] = self.kp * (x_des[b] - x) - self.kv * v[:3]
+            f[b, 3:] = o.ko * e - o.kw * v[3:]
+        over = np.abs(f) > self.limit
+        self.steps += q.shape[0]
+        self.clipped_steps += int(np.count_nonzero(over.any(axis=-1)))
+        self.clipped_components += over.sum(axis=0)
+        self.last_orientation_error = err
+        return np.clip(f, -self.limit, self.limit)
+
+    @property
+    def clip_fraction(self) -> float:
+        return self.clipped_steps / self.steps if self.steps else 0.0
+
+
 class TaskDamping:
     """The PD law's damping computed on the host: tau = -J(q)^T kv J(q) qdot.
 
@@ -73,37 +151,127 @@ class TaskDamping:
     ms of filter and transport delay turn into torque oscillation (UR5e neural y RMSE 1.75 cm
     against 0.60 cm analytical with the damping in the network). Neurobot's paper law keeps it
     in the network (kv / lambda_min = 47 rad/s).
+
+    With 6 damping values (kv for x, y, z, then kw for the rotation) it damps the pose task:
+    tau = -J6^T diag(kv, kw) J6 qdot.
     """
 
-    def __init__(self, robot: RobotModel, kv: tuple[float, float, float]):
+    def __init__(self, robot: RobotModel, kv: tuple[float, ...]):
         self.robot = robot
         self.kv = np.asarray(kv, dtype=float)
+        if self.kv.shape not in ((3,), (6,)):
+            raise ValueError(f"task damping needs 3 or 6 values, got {len(self.kv)}")
+        self.task = "pose" if self.kv.shape == (6,) else "position"
 
     def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
         q = np.atleast_2d(q)
         qdot = np.atleast_2d(qdot)
         out = np.empty_like(q)
         for b in range(q.shape[0]):
-            J = self.robot.jacobian(q[b])
+            J = self.robot.jacobian(q[b]) if self.task == "position" else self.robot.pose_terms(q[b])[2]
             out[b] = -J.T @ (self.kv * (J @ qdot[b]))
         return out
 
 
+# The two torque laws and the two tasks (module docstring of `AnalyticalController`).
+LAWS = ("jt", "inertia")
+TASKS = ("position", "pose")
+
+
+def check_law(law: str, task: str, n: int | None = None) -> None:
+    """One-line ValueError for an unknown law or task, or a pose task on an arm with fewer than 6
+    joints (an orientation and a position are 6 constraints; 3 joints cannot meet them)."""
+    if law not in LAWS:
+        raise ValueError(f"unknown law {law!r}; expected one of {', '.join(LAWS)}")
+    if task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
+    if task == "pose" and n is not None and n < 6:
+        raise ValueError(f"the pose task (position and orientation, 6 constraints) needs an arm "
+                         f"with at least 6 joints; this one has {n}")
+
+
+def task_dim(task: str) -> int:
+    return 6 if task == "pose" else 3
+
+
+def task_jacobian(robot: RobotModel, q: np.ndarray, task: str = "position") -> np.ndarray:
+    """The task Jacobian at one q: 3 x n (position) or 6 x n (pose: linear rows, then angular)."""
+    if task == "pose":
+        return robot.pose_terms(q)[2]
+    return robot.jacobian(q)
+
+
+def task_inertia(robot: RobotModel, q: np.ndarray, task: str = "position") -> np.ndarray:
+    """Lambda(q) = (J M^-1 J^T)^-1 at one q (pinv: an arm that cannot move along every axis)."""
+    J = task_jacobian(robot, q, task)
+    M = robot.mass_matrix(q)
+    return np.linalg.pinv(J @ np.linalg.solve(M, J.T))
+
+
+def nominal_task_mass(robot: RobotModel, q: np.ndarray, task: str = "position") -> np.ndarray:
+    """The inertia law's scale S (per task component): the geometric mean of Lambda's translational
+    eigenvalues at q (kg), and for a pose task of its rotational ones (kg m^2) too.
+
+    Why: the inertia law Gamma = J^T Lambda S^-1 f* takes the same f* (N, N m) from the same PD
+    gains as the J^T law; S^-1 turns it into a desired acceleration and Lambda into the force
+    that produces it. With S the geometric mean, the closed-loop stiffness kp Lambda S^-1 has the
+    same determinant as the J^T law's kp at the nominal posture: the laws are compared at equal
+    gains (same kp, kv, force clip, neural force domain); only the direction of the acceleration
+    changes (along f* for the inertia law, along Lambda^-1 f* for the J^T law)."""
+    lam = task_inertia(robot, q, task)
+    d = task_dim(task)
+    out = np.empty(d)
+    for blk in range(d // 3):
+        e = np.linalg.eigvalsh(lam[3 * blk:3 * blk + 3, 3 * blk:3 * blk + 3])
+        e = e[e > 1e-9 * e.max()]
+        out[3 * blk:3 * blk + 3] = float(np.exp(np.mean(np.log(e))))
+    return out
+
+
+def inertia_map(robot: RobotModel, q: np.ndarray, task: str, scale: np.ndarray) -> np.ndarray:
+    """W(q) = J^T Lambda S^-1 (n x m): the inertia law's torque per unit of f*."""
+    J = task_jacobian(robot, q, task)
+    return J.T @ task_inertia(robot, q, task) / np.asarray(scale, dtype=float)[None, :]
+
+
 class AnalyticalController:
-    """Gamma = J(q)^T f + Gamma_g(q), exact, from the robot model (paper eq. 1 and 2)."""
+    """The exact torque law from the robot model, on (B, n) q and (B, m) f*:
+
+    law "jt":      Gamma = J(q)^T f* + Gamma_g(q)                       (paper eq. 1 and 2)
+    law "inertia": Gamma = J(q)^T Lambda(q) S^-1 f* + Gamma_g(q),  Lambda = (J M^-1 J^T)^-1
+
+    The inertia law (Khatib 1987) makes the task dynamics x'' = S^-1 f* (less friction and
+    damping): decoupled, the same in every direction, so a straight desired path is followed
+    straight. S is `nominal_task_mass` at `home` (default q = 0): equal gains for both laws.
+    task "position": J is 3 x n and f* a force; "pose": J is 6 x n (linear, angular) and f* a
+    force and a moment (m = 6)."""
 
     name = "analytical"
 
-    def __init__(self, robot: RobotModel):
+    def __init__(self, robot: RobotModel, law: str = "jt", task: str = "position",
+                 home: np.ndarray | None = None):
+        check_law(law, task, robot.n)
         self.robot = robot
+        self.law = law
+        self.task = task
+        self.dim = task_dim(task)
+        home = np.zeros(robot.n) if home is None else np.asarray(home, dtype=float)
+        self.scale = nominal_task_mass(robot, home, task) if law == "inertia" else None
 
     def __call__(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
         q = np.atleast_2d(q)
         f = np.atleast_2d(f)
         out = np.empty_like(q)
         for b in range(q.shape[0]):
-            _, J, G = self.robot.task_terms(q[b])
-            out[b] = J.T @ f[b] + G
+            if self.law == "jt" and self.task == "position":
+                _, J, G = self.robot.task_terms(q[b])
+                out[b] = J.T @ f[b] + G
+                continue
+            G = self.robot.task_terms(q[b])[2]
+            if self.law == "jt":
+                out[b] = task_jacobian(self.robot, q[b], self.task).T @ f[b] + G
+            else:
+                out[b] = inertia_map(self.robot, q[b], self.task, self.scale) @ f[b] + G
         return out
 
     def reset(self) -> None:

@@ -11,7 +11,8 @@ import numpy as np
 
 import spikeosc
 from spikeosc.control.nullspace import PostureTask
-from spikeosc.control.osc import AnalyticalController, Gains, TaskDamping, TaskPD
+from spikeosc.control.osc import (AnalyticalController, Gains, OrientationGains, PosePD,
+                                  TaskDamping, TaskPD, check_law)
 from spikeosc.control.trajectory import ReachConfig, ReachTrajectory, make_reach_trajectory
 from spikeosc.experiments import figures
 from spikeosc.experiments.io import write_json, write_npz
@@ -67,23 +68,41 @@ def run_reach(
     posture=None,
     damping_on_host: bool = False,
     profile=None,
+    task: str = "position",
+    orientation: OrientationGains | None = None,
 ) -> ReachResult:
     """Run the reaching task. Goals come from `np.random.default_rng(seed)`; the run is deterministic.
 
     `profile` (spikeosc.robots.profile.RobotProfile) supplies the gains, the posture task and
-    where the damping is computed, in place of those three arguments."""
+    where the damping is computed, in place of those three arguments (and the orientation gains).
+
+    task "pose": the end effector also holds the orientation it has at the start pose (the
+    nominal posture) through every reach (control.osc.PosePD, a 6-D f*); the controller must
+    take (q, f*) with f* of 6 (force, moment), and the posture task acts in the pose task's null
+    space. The log gains `orientation_error` (rad) and the metrics its RMSE."""
     if profile is not None:
         gains, posture, damping_on_host = profile.gains, profile.posture, profile.damping_on_host
+        orientation = profile.orientation if orientation is None else orientation
+    check_law("jt", task, robot.n)
+    if task == "pose" and orientation is None:
+        raise ValueError("the pose task needs orientation gains (the robot profile's)")
     traj = make_reach_trajectory(robot, reach, np.random.default_rng(seed))
     centre = np.zeros(robot.n) if reach.centre_q is None else np.asarray(reach.centre_q, float)
     q_start = centre if reach.start_q is None else np.asarray(reach.start_q, float)
     p = Plant(robot, plant)
     # The host's own joint torques beside the controller's: the posture task of a redundant arm
     # and, where the profile says so, the PD law's damping (TaskDamping explains why).
-    terms = [] if posture is None else [PostureTask(robot, posture)]
-    if damping_on_host:
-        terms.append(TaskDamping(robot, gains.kv))
-    pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
+    terms = [] if posture is None else [PostureTask(robot, posture, task=task)]
+    if task == "pose":
+        if damping_on_host:
+            terms.append(TaskDamping(robot, tuple(gains.kv) + (orientation.kw,) * 3))
+        pd = PosePD(robot, replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains,
+                    replace(orientation, kw=0.0) if damping_on_host else orientation,
+                    R_des=robot.pose_terms(q_start)[1])
+    else:
+        if damping_on_host:
+            terms.append(TaskDamping(robot, gains.kv))
+        pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
     t0 = time.perf_counter()
     log = run_loop(p, controller, pd, traj, traj.duration, q_start, reference=reference,
                    on_progress=on_progress, on_step=on_step, host=terms)
@@ -91,6 +110,10 @@ def run_reach(
     m = reach_metrics(log, traj)
     m["force_clip_fraction"] = pd.clip_fraction
     m["force_clip_fraction_per_axis"] = pd.clipped_components / max(pd.steps, 1)
+    if "orientation_error" in log:
+        oe = log["orientation_error"][:, 0]
+        m["orientation_rmse_rad"] = float(np.sqrt(np.mean(oe**2)))
+        m["orientation_max_rad"] = float(np.max(oe))
     steps = max(len(log["t"]), 1)
     m["sensor_fault_fraction"] = float(log["sensor_faults"][0]) / steps
     m["sensor_fault_reading_fraction"] = float(log["sensor_fault_readings"][0]) / (steps * robot.n)
@@ -112,6 +135,8 @@ def run_reach(
         "reach": reach.to_dict(),
         "gains": gains.to_dict(),
         "posture": None if posture is None else posture.to_dict(),
+        "task": task,
+        "orientation": None if task != "pose" else orientation.to_dict(),
         "damping_on_host": bool(damping_on_host),
         "plant": plant.to_dict(),
         "goals_m": traj.goals,

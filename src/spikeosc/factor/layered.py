@@ -22,11 +22,25 @@ Steps, in order:
   3. Per joint k: w_k = a_k x E_k and h_k = a_k x H_k, rotated into world axes through the joints
      before k (`_to_world`): the Jacobian column J_k = O_k w_k and the gravity torque
      9.81 (O_k h_k)_z (V = -sum m_b g.c_b, g = -9.81 z).
+     For the pose task (f = force f0..f2 and moment f3..f5) also the angular column O_k a_k.
   4. tau_theta = J^T f + Gamma_g over the joint angles, mapped to the controller's q by
      tau_q = A^-T tau_theta (`RobotModel` coordinates); one last `factorize()` turns the terms into
-     the output pools.
+     the output pools. The inertia law replaces J^T f by J^T Lambda S^-1 f (`_inertia_terms`).
   5. Evaluate the graph exactly (every pool's sub-function, layer by layer) at random points of
-     the domain and compare it with MuJoCo's J^T f + gravity (`check_graph`).
+     the domain and compare it with MuJoCo's J^T f + gravity, or J^T Lambda S^-1 f + gravity
+     (`check_graph`).
+
+The inertia law. Lambda(q) = (J M^-1 J^T)^-1 is rational in the sines and cosines, not a product
+of rotations, so its entries are not built from the chain: a *sampled term* (`_sampled`), a
+sympy function whose values are MuJoCo's (mj_fullM and the site Jacobian, `control.osc.
+inertia_map`), is decoded by a pool over the joints it depends on, as any sub-function is (the
+compiler only needs its values on the mesh). Which joints: rotating the whole arm about its
+first joint's axis rotates J and Lambda with it, J^T Lambda S^-1 f = W0(q') f^(0), where
+f^(0) = Rot(a_0, -theta_0) R_pre^T f is the command in the frame after the first joint and W0 is
+J^T Lambda S^-1 R_pre at theta_0 = 0, a function of the other joints q' only (Neurobot: q1, q2).
+So layer 1 decodes W0's entries from q' (pools over <= max_dim joints), and the last layer
+multiplies each by the rotated command (terms w_ij cos(q0) f0: three inputs), so f still crosses
+one hop. An arm whose q' has more than max_dim joints is refused (one line).
 
 The invariant that keeps every pool at <= k inputs: each expression is a sum of terms whose
 supports (the inputs they depend on) have at most k elements. An operation that would break it
@@ -38,6 +52,7 @@ signal also decode the multiple into the new one (decoders are linear), so no ex
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import mujoco
@@ -394,31 +409,120 @@ def _rne_torques(g: _Graph, ops: list, theta, EH, fs, gravity: bool) -> list[sp.
     return out
 
 
+def _sampled(name: str, fn, args: list[sp.Symbol]) -> sp.Expr:
+    """A sympy term whose values come from fn(*arrays) (vectorized here, point by point), for a
+    sub-function with no closed form; lambdify (the compiler, the range finder, the graph's
+    evaluation) calls fn, and the printed name in a compiled file is name(args)."""
+    from sympy.utilities.lambdify import implemented_function
+
+    def vec(*cols):
+        cols = np.broadcast_arrays(*[np.asarray(c, dtype=float) for c in cols])
+        flat = [c.ravel() for c in cols]
+        out = np.array([fn(*[c[i] for c in flat]) for i in range(flat[0].size)], dtype=float)
+        return out.reshape(cols[0].shape) if cols[0].ndim else float(out[0])
+
+    return implemented_function(sp.Function(name), vec)(*args)
+
+
+def _inertia_terms(g: _Graph, robot, ops: list, theta, qs, fs, task: str, scale,
+                   Q: np.ndarray) -> list[sp.Expr]:
+    """J^T Lambda S^-1 f in q coordinates as terms w_ij(q') * f^(0)_j (module docstring)."""
+    from spikeosc.control.osc import inertia_map
+
+    n, m = robot.n, len(fs)
+    first = next(i for i, op in enumerate(ops) if isinstance(op, Joint))
+    k0 = ops[first].index
+    A_inv = robot.Ainv
+    col = [c for c in range(n) if abs(A_inv[k0, c]) > SNAP]
+    # theta_k0 must be one coordinate q_c0 that no other joint angle involves
+    c0 = col[0] if len(col) == 1 and all(abs(A_inv[j, col[0]]) <= SNAP for j in range(n) if j != k0) else None
+    R_pre = np.eye(3)
+    for op in ops[:first]:
+        R_pre = R_pre @ op.R
+    if c0 is None:  # no rotational structure to use: W over every joint, f in world axes
+        rest, f0, R_blk = list(range(n)), list(fs), np.eye(m)
+    else:
+        rest = [c for c in range(n) if c != c0]
+        f0 = []
+        for blk in range(m // 3):
+            v = _linear(R_pre.T, list(fs[3 * blk:3 * blk + 3]))
+            f0 += _rotate(g, v, ops[first].axis, -theta[k0])
+        R_blk = np.kron(np.eye(m // 3), R_pre)
+    if len(rest) > g.max_dim:
+        raise FactorizationError(
+            f"the inertia law's J^T Lambda(q) depends on {len(rest)} joint coordinates of this arm "
+            f"(all but the first joint's) but pools take at most {g.max_dim} inputs; it is "
+            f"compiled for arms with at most {g.max_dim + 1} joints")
+
+    @functools.lru_cache(maxsize=1 << 16)
+    def W0(*qr):  # every entry's pool asks at the same points: one MuJoCo evaluation per point
+        q = np.zeros(n)
+        q[rest] = qr
+        return inertia_map(robot, q, task, scale) @ R_blk
+
+    samples = np.stack([W0(*(float(v) for v in row)) for row in Q[:400, rest]])
+    big = float(np.max(np.abs(samples))) + 1e-300
+    terms: list[list[sp.Expr]] = [[] for _ in range(n)]
+    names, exprs = [], []
+    for i in range(n):
+        for j in range(m):
+            if float(np.max(np.abs(samples[:, i, j]))) <= 1e-9 * big:
+                continue  # zero at every sample: a structural zero (the check would catch a mistake)
+            names.append((i, j))
+            exprs.append(_sampled(f"lam{i}_{j}", lambda *qr, i=i, j=j: W0(*(float(v) for v in qr))[i, j],
+                                  [qs[c] for c in rest]))
+    sigs = g.materialize(exprs)
+    for (i, j), w in zip(names, sigs):
+        terms[i].append(w * f0[j])
+    return [_clean(sp.Add(*t)) for t in terms]
+
+
 def layered_factorization(robot, q_lo, q_hi, force_range: float, max_dim: int = 3,
                           n_mesh: int = 10, seed: int = 0, gravity: bool = True,
-                          pattern: str = "force-last") -> Factorization:
+                          pattern: str = "force-last", law: str = "jt", task: str = "position",
+                          moment_range: float | None = None, scale=None) -> Factorization:
     """The robot's Gamma(q, f) = J^T f + Gamma_g as pools in layers over q in [q_lo, q_hi] and
     |f_i| <= force_range (module docstring for the steps). gravity=False leaves Gamma_g out, for a
     robot that compensates gravity itself (a Franka arm). pattern "rne" rotates the force into the
-    link frames instead (see `_rne_torques`), for comparison."""
+    link frames instead (see `_rne_torques`), for comparison.
+
+    task "pose": f is (force, moment), f3..f5 within +-moment_range (N m), and J is 6 x n.
+    law "inertia": J^T Lambda S^-1 f + Gamma_g with S = `scale` (per f component, see
+    control.osc.nominal_task_mass)."""
+    from spikeosc.control.osc import check_law
+
     if pattern not in PATTERNS:
         raise FactorizationError(f"unknown layering pattern {pattern!r}; expected one of {', '.join(PATTERNS)}")
     if max_dim < 2:
         raise FactorizationError(f"layered compilation needs --max-dim >= 2, got {max_dim}")
+    try:
+        check_law(law, task, robot.n)
+    except ValueError as exc:
+        raise FactorizationError(str(exc)) from None
+    if task == "pose" and moment_range is None:
+        raise FactorizationError("the pose task needs a moment range (N m) for f3..f5")
+    if (law != "jt" or task != "position") and pattern != "force-last":
+        raise FactorizationError(f"the {law} law / {task} task is layered force-last only")
     n = robot.n
+    m = 6 if task == "pose" else 3
+    if law == "inertia":
+        scale = np.ones(m) if scale is None else np.asarray(scale, dtype=float)
+        if scale.shape != (m,) or not np.all(scale > 0):
+            raise FactorizationError(f"the inertia law's scale needs {m} positive values")
     q_lo, q_hi = np.asarray(q_lo, float), np.asarray(q_hi, float)
     if q_lo.shape != (n,) or q_hi.shape != (n,) or not np.all(q_hi > q_lo):
         raise FactorizationError(f"joint domain needs lo < hi for each of {n} coordinates")
     ops = chain_ops(robot)                                               # step 1
     rng = np.random.default_rng(seed)
     Q = q_lo + (q_hi - q_lo) * rng.random((RANGE_SAMPLES, n))
-    F = force_range * (2.0 * rng.random((RANGE_SAMPLES, 3)) - 1.0)
+    f_lim = np.array([float(force_range)] * 3 + ([float(moment_range)] * 3 if m == 6 else []))
+    F = f_lim * (2.0 * rng.random((RANGE_SAMPLES, m)) - 1.0)
     qs = [sp.Symbol(f"q{i}") for i in range(n)]
-    fs = [sp.Symbol(f"f{i}") for i in range(3)]
+    fs = [sp.Symbol(f"f{i}") for i in range(m)]
     ranges = {f"q{i}": (float(q_lo[i]), float(q_hi[i])) for i in range(n)}
-    ranges.update({f"f{i}": (-float(force_range), float(force_range)) for i in range(3)})
+    ranges.update({f"f{i}": (-float(f_lim[i]), float(f_lim[i])) for i in range(m)})
     values = {f"q{i}": Q[:, i] for i in range(n)}
-    values.update({f"f{i}": F[:, i] for i in range(3)})
+    values.update({f"f{i}": F[:, i] for i in range(m)})
     g = _Graph(ranges=ranges, values=values, max_dim=int(max_dim), n_mesh=int(n_mesh))
     # joint angles in q (q = A qpos): theta_j = sum_c Ainv[j, c] q_c
     theta = [_clean(sum((_num(robot.Ainv[j, c]) * qs[c] for c in range(n)
@@ -433,19 +537,27 @@ def layered_factorization(robot, q_lo, q_hi, force_range: float, max_dim: int = 
     for k in range(n if pattern == "force-last" else 0):                # step 3
         E, H = EH[k]
         a = ops[joint_op[k]].axis
-        Jk = _to_world(g, ops, joint_op[k], _cross(a, E), theta)
         Gk = (_to_world(g, ops, joint_op[k], _cross(a, H), theta)[2] * GRAVITY if gravity
               else sp.Integer(0))
-        terms = []
-        for c in range(3):
-            Jc = Jk[c]
-            if g.widest(Jc) + 1 > g.max_dim:
-                (Jc,) = g.materialize([Jc])
-            terms.append(Jc * fs[c])
         (Gk,) = _fits(g, [Gk])
+        terms = []
+        if law == "jt":
+            cols = _to_world(g, ops, joint_op[k], _cross(a, E), theta)
+            if m == 6:  # the angular column: the joint's axis in world axes
+                cols = cols + _to_world(g, ops, joint_op[k], [_num(v) for v in a], theta)
+            for c in range(m):
+                Jc = cols[c]
+                if Jc == 0:
+                    continue
+                if g.widest(Jc) + 1 > g.max_dim:
+                    (Jc,) = g.materialize([Jc])
+                terms.append(Jc * fs[c])
         tau_theta.append(_clean(sp.Add(*terms) + Gk))
     tau = [_clean(sum((_num(robot.Ainv[j, i]) * tau_theta[j] for j in range(n)
                        if abs(robot.Ainv[j, i]) > SNAP), sp.Integer(0))) for i in range(n)]
+    if law == "inertia":  # already in q coordinates (J^T Lambda from the RobotModel)
+        W = _inertia_terms(g, robot, ops, theta, qs, fs, task, scale, Q)
+        tau = [_clean(tau[i] + W[i]) for i in range(n)]
     outputs = tuple(f"tau{i}" for i in range(n))                         # step 4
     g.emit(dict(zip(outputs, tau)), new_signals=False)
 
@@ -459,9 +571,9 @@ def layered_factorization(robot, q_lo, q_hi, force_range: float, max_dim: int = 
             function_ranges={k: function_range(v, syms, box) for k, v in spec.functions.items()},
             layer=spec.layer))
     fz = Factorization(robot=robot.name, inputs=tuple(f"q{i}" for i in range(n)) + tuple(
-        f"f{i}" for i in range(3)), outputs=outputs, max_dim=int(max_dim), pools=tuple(pools),
+        f"f{i}" for i in range(m)), outputs=outputs, max_dim=int(max_dim), pools=tuple(pools),
         signals=tuple(g.signals))
-    check_graph(fz, robot, Q[:CHECK_POINTS], F[:CHECK_POINTS], gravity)  # step 5
+    check_graph(fz, robot, Q[:CHECK_POINTS], F[:CHECK_POINTS], gravity, law, task, scale)  # step 5
     return fz
 
 
@@ -485,16 +597,27 @@ def evaluate_graph(fz: Factorization, u: np.ndarray) -> np.ndarray:
     return np.stack([acc[o] for o in fz.outputs], axis=1)
 
 
-def check_graph(fz: Factorization, robot, Q: np.ndarray, F: np.ndarray, gravity: bool = True) -> float:
+def _want(robot, q: np.ndarray, f: np.ndarray, gravity: bool, law: str, task: str, scale) -> np.ndarray:
+    """MuJoCo's torque law at one point: J^T f (3- or 6-D J) or J^T Lambda S^-1 f, + gravity."""
+    from spikeosc.control.osc import inertia_map, task_jacobian
+
+    _, J, G = robot.task_terms(q)
+    if law == "inertia":
+        tau = inertia_map(robot, q, task, scale) @ f
+    else:
+        tau = (task_jacobian(robot, q, task) if task == "pose" else J).T @ f
+    return tau + (G if gravity else 0.0)
+
+
+def check_graph(fz: Factorization, robot, Q: np.ndarray, F: np.ndarray, gravity: bool = True,
+                law: str = "jt", task: str = "position", scale=None) -> float:
     """Largest |graph - MuJoCo| over the points, N m; raises if it is not at rounding level."""
     got = evaluate_graph(fz, np.concatenate([Q, F], axis=1))
-    want = np.empty_like(got)
-    for b in range(len(Q)):
-        _, J, G = robot.task_terms(Q[b])
-        want[b] = J.T @ F[b] + (G if gravity else 0.0)
+    want = np.stack([_want(robot, Q[b], F[b], gravity, law, task, scale) for b in range(len(Q))])
     err = float(np.max(np.abs(got - want)))
-    scale = float(np.max(np.abs(want))) + 1e-9
-    if err > 1e-6 * scale:
+    scale_ = float(np.max(np.abs(want))) + 1e-9
+    if err > 1e-6 * scale_:
         raise FactorizationError(f"internal error: the layered graph differs from MuJoCo's "
-                                 f"J^T f + gravity by {err:.3g} N m")
+                                 f"{'J^T Lambda f' if law == 'inertia' else 'J^T f'} + gravity by "
+                                 f"{err:.3g} N m")
     return err

@@ -45,12 +45,17 @@ def factor_robot(
     domain: tuple[np.ndarray, np.ndarray] | None = None,
     gravity: bool = True,
     pattern: str = "force-last",
+    law: str = "jt",
+    task: str = "position",
+    moment_range: float | None = None,
+    scale=None,
 ) -> Factorization:
     """One layer of pools (the paper's Table I for Neurobot) where the law's terms allow, else
     a layered network (`spikeosc.factor.layered`) over the same input box. gravity=False: the
-    law J^T f alone (a robot that compensates gravity itself)."""
+    law J^T f alone (a robot that compensates gravity itself). law "inertia" (J^T Lambda S^-1 f,
+    S = `scale`) and task "pose" (f = force and moment, |moment| <= moment_range) are layered."""
     ranges = law_ranges(robot.n, joint_range_deg, force_range, domain)
-    if robot.n <= ONE_LAYER_MAX_JOINTS:
+    if robot.n <= ONE_LAYER_MAX_JOINTS and law == "jt" and task == "position":
         law = task_force_law(derive(robot), gravity=gravity)
         try:
             return factorize(dict(zip(law.outputs, law.exprs)), ranges, max_dim=max_dim,
@@ -63,4 +68,5 @@ def factor_robot(
     lo = np.array([ranges[f"q{i}"][0] for i in range(robot.n)])
     hi = np.array([ranges[f"q{i}"][1] for i in range(robot.n)])
     return layered_factorization(robot, lo, hi, float(force_range), max_dim=max_dim, n_mesh=n_mesh,
-                                 gravity=gravity, pattern=pattern)
+                                 gravity=gravity, pattern=pattern, law=law, task=task,
+                                 moment_range=moment_range, scale=scale)

@@ -598,3 +598,18 @@ class RobotModel:
         mujoco.mj_rne(m, d, 0, bias)
         return (d.site_xpos[self.site_id].copy(), jacp[:, self.dof_adr] @ self.Ainv,
                 self.Ainv.T @ bias[self.dof_adr])
+
+    def pose_terms(self, q_row: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x, R, J6) at one configuration: the site's position, its orientation (3x3, world
+        from site) and the 6 x n Jacobian [linear; angular] in world axes (angular rows: the
+        site frame's angular velocity, omega = J6[3:] qdot)."""
+        m, d = self.model, self._data
+        d.qpos[self.qpos_adr] = self.Ainv @ np.asarray(q_row, dtype=float)
+        d.qvel[:] = 0.0
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        jacp = np.empty((3, m.nv))
+        jacr = np.empty((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, jacr, self.site_id)
+        J6 = np.vstack([jacp[:, self.dof_adr], jacr[:, self.dof_adr]]) @ self.Ainv
+        return (d.site_xpos[self.site_id].copy(), d.site_xmat[self.site_id].reshape(3, 3).copy(), J6)

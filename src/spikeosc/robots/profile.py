@@ -15,6 +15,9 @@ Every number comes from the model itself or from a profile file beside it
   direction (largest eigenvalue of Lambda) at `bandwidth` rad/s, kv = 2 sqrt(kp lambda_max)
   damps it critically and every lighter direction more; the force limit lets the PD push
   through `FORCE_SPAN_M` of position error before it clips;
+- orientation gains for arms with 6 or more joints (the pose task, `OrientationGains`): the
+  same rule on the rotational block of the 6-D task inertia, the moment clip admitting
+  `ORIENT_SPAN_RAD` of orientation error;
 - posture gains for arms with more joints than task dimensions (null-space PD, `PostureTask`):
   per joint, kp_i = M_ii omega_n^2 and kd_i = 2 M_ii omega_n at the nominal posture;
 - the plant: the model's own damping, Coulomb friction and torque limits, a linear motor (the
@@ -30,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from spikeosc.control.nullspace import PostureGains
-from spikeosc.control.osc import Gains
+from spikeosc.control.osc import Gains, OrientationGains, task_inertia
 from spikeosc.control.trajectory import ReachConfig
 from spikeosc.robots.model import ModelError, RobotModel
 from spikeosc.sim.plant import PlantConfig
@@ -43,6 +46,10 @@ DEFAULT_BANDWIDTH = 10.0
 # Position error (m) that the force limit admits before clipping: the reaches' lag is 1-2 cm
 # and the first instants of a reach add the damping term; 6 cm leaves clips rare.
 FORCE_SPAN_M = 0.06
+# Orientation error (rad) that the moment limit admits before clipping: the pose task holds an
+# orientation while the arm reaches, so its error stays a few hundredths of a radian; 0.2 rad
+# (11 deg) leaves clips to the first instants of a reach.
+ORIENT_SPAN_RAD = 0.2
 # Null-space posture bandwidth (rad/s): slower than the task so it never fights it visibly,
 # fast enough to hold the redundant joints within a few degrees through 10 reaches.
 POSTURE_BANDWIDTH = 5.0
@@ -76,6 +83,8 @@ class RobotProfile:
     gains: Gains
     posture: PostureGains | None
     plant: PlantConfig
+    # The pose task's orientation PD (arms with >= 6 joints; None otherwise).
+    orientation: OrientationGains | None = None
     max_dim: int = 3
     min_goal_distance: float = 0.0
     # Decoder mode of the neural controller (spikeosc.signal.decoding). Neurobot's file keeps
@@ -114,6 +123,7 @@ class RobotProfile:
         d = asdict(self)
         d["gains"] = self.gains.to_dict()
         d["plant"] = self.plant.to_dict()
+        d["orientation"] = None if self.orientation is None else self.orientation.to_dict()
         return d
 
 
@@ -159,6 +169,19 @@ def derived_gains(robot: RobotModel, home: np.ndarray, bandwidth: float = DEFAUL
     kv = 2.0 * np.sqrt(kp * lam_max)
     kp, kv = float(np.round(kp, 1)), float(np.round(kv, 1))
     return Gains(kp=(kp,) * 3, kv=(kv,) * 3, force_limit=float(np.round(kp * FORCE_SPAN_M, 1)))
+
+
+def derived_orientation_gains(robot: RobotModel, home: np.ndarray,
+                              bandwidth: float = DEFAULT_BANDWIDTH) -> OrientationGains:
+    """ko = I_max bandwidth^2 and kw = 2 sqrt(ko I_max), I_max the largest eigenvalue (kg m^2)
+    of the rotational block of the 6-D task inertia at the nominal posture; moment clip
+    ko ORIENT_SPAN_RAD."""
+    lam = task_inertia(robot, home, "pose")
+    i_max = float(np.linalg.eigvalsh(lam[3:, 3:]).max())
+    ko = i_max * bandwidth**2
+    kw = 2.0 * np.sqrt(ko * i_max)
+    return OrientationGains(ko=float(np.round(ko, 3)), kw=float(np.round(kw, 3)),
+                            moment_limit=float(np.round(ko * ORIENT_SPAN_RAD, 3)))
 
 
 def derived_posture(robot: RobotModel, home: np.ndarray) -> PostureGains:
@@ -250,4 +273,5 @@ def robot_profile(robot: RobotModel, *, domain_deg: float | None = None,
         neurons=int(doc.get("neurons", 128)),
         layering=str(doc.get("layering", "force-last")),
         source=f"profile file {path.name}" if path else "derived from the model",
+        orientation=derived_orientation_gains(robot, q_home, bandwidth or DEFAULT_BANDWIDTH) if n >= 6 else None,
     )

@@ -70,6 +70,11 @@ def run_loop(
     loop, as a controller's network runs before the robot's brakes are released.
     """
     robot = plant.robot
+    # A pose task's PD (control.osc.PosePD, dim 6) measures its own pose from q and returns f*
+    # of its dimension, with the orientation error logged; the position path is unchanged.
+    dim = getattr(pd, "dim", 3)
+    if dim != 3 and target_online is not None:
+        raise ValueError("online targets are positions; a pose task takes its target up front")
     dt = plant.config.control_period
     steps = int(round(duration / dt))
     B, n = plant.batch, robot.n
@@ -84,15 +89,17 @@ def run_loop(
         "q": np.empty((steps, B, n)),
         "q_meas": np.empty((steps, B, n)),
         "x_des": x_des_log,
-        "f": np.empty((steps, B, 3)),
+        "f": np.empty((steps, B, dim)),
         "tau": np.empty((steps, B, n)),
     }
+    if dim != 3:
+        log["orientation_error"] = np.empty((steps, B))
     if reference is not None:
         log["tau_ref"] = np.empty((steps, B, n))
     controller.reset()
     meas = plant.reset(q_start)
     if hasattr(controller, "prime"):
-        controller.prime(meas.q, np.zeros((B, 3)))
+        controller.prime(meas.q, np.zeros((B, dim)))
     host = tuple(host)
     for term in host:
         if hasattr(term, "reset"):
@@ -126,7 +133,10 @@ def run_loop(
             xb, J, _ = robot.task_terms(meas.q[b])
             x[b] = xb
             xdot[b] = J @ meas.qdot[b]
-        if target_online is None:
+        if dim != 3:
+            f = pd.command(meas.q, meas.qdot, x_des[k])
+            log["orientation_error"][k] = pd.last_orientation_error
+        elif target_online is None:
             f = pd(x, xdot, x_des[k])
         else:
             want = target_online(k, t[k], plant)
