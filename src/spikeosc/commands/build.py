@@ -79,6 +79,10 @@ def build(
     gravity: bool = typer.Option(True, "--gravity/--no-gravity", help="--no-gravity: compile J^T f alone, for a "
                                  "robot that compensates gravity itself (a Franka; `spikeosc drive` then sends "
                                  "the network's torque as it is)"),
+    law: str = typer.Option("jt", help="torque law: jt (J^T f) or inertia (J^T Lambda(q) f, the task-space "
+                            "inertia decoupling the task; layered)"),
+    task: str = typer.Option("position", help="task: position (f of 3) or pose (position and orientation, "
+                             "f of 6; arms with >= 6 joints; layered)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar or table"),
 ) -> None:
     """Compile the robot's task-space controller into spiking neuron pools, written to one file."""
@@ -122,11 +126,17 @@ def build(
     if neurons is None:
         neurons = prof.neurons
         check_build_memory(neurons, n_mesh, max_dim, encoders)
+    from spikeosc.experiments.neural import law_args, law_settings
+
+    try:
+        law_kw = law_args(rm, prof, law, task)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     t0 = time.perf_counter()
     try:
         fz = factor_robot(rm, max_dim=max_dim, force_range=force_range, n_mesh=n_mesh,
                           domain=(np.array(prof.domain_lo), np.array(prof.domain_hi)), gravity=gravity,
-                          pattern=layering)
+                          pattern=layering, **law_kw)
     except FactorizationError as exc:
         raise UserError(str(exc)) from None
     t_factor = time.perf_counter() - t0
@@ -141,7 +151,8 @@ def build(
     ctrl.settings["factor_time_s"] = t_factor
     ctrl.settings.update({"max_dim": max_dim, "domain_lo": list(prof.domain_lo),
                           "domain_hi": list(prof.domain_hi), "force_range": force_range,
-                          "layers": fz.n_layers, "gravity": bool(gravity), "pattern": layering})
+                          "layers": fz.n_layers, "gravity": bool(gravity), "pattern": layering,
+                          **law_settings(law_kw)})
     ctrl.model = fingerprint(rm)
     ctrl.build_time_s += t_factor
     from spikeosc.nef.validate import validate_controller

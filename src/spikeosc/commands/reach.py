@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import typer
 from rich.table import Table
 
@@ -25,6 +26,9 @@ def metrics_table(m: dict, title: str) -> Table:
     table.add_row("RMSE (mm)", *[f"{v * 1e3:.2f}" for v in m["rmse_m"]])
     table.add_row("RMSE (% of span)", *[f"{v:.2f}" for v in m["rmse_pct"]])
     table.add_row("hold offset (mm)", *[f"{v * 1e3:.2f}" for v in m["hold_offset_m"]])
+    table.add_row("path deviation, max over reaches (mm)", f"{np.max(m['path_deviation_max_m']) * 1e3:.2f}", "", "")
+    if "orientation_rmse_rad" in m:
+        table.add_row("orientation RMSE (rad)", f"{m['orientation_rmse_rad']:.4f}", "", "")
     table.add_row("force clip fraction", *[f"{v:.4f}" for v in m["force_clip_fraction_per_axis"]])
     if "input_saturation_fraction" in m:
         table.add_row("input saturation fraction", f"{m['input_saturation_fraction']:.4f}", "", "")
@@ -74,6 +78,10 @@ def reach(
     filter_tau: float = typer.Option(None, help="host spike filter time constant (s)"),
     latency: float = typer.Option(None, help="USB buffer latency (s)"),
     backend: str = typer.Option("spikeosc", help="network runner for --controller neural: spikeosc or nengo"),
+    law: str = typer.Option("jt", help="torque law: jt (Gamma = J^T f*) or inertia (J^T Lambda(q) f*, "
+                            "Lambda = (J M^-1 J^T)^-1: decoupled, straight task dynamics)"),
+    task: str = typer.Option("position", help="task: position, or pose (also hold the start orientation; "
+                             "f* of 6, arms with >= 6 joints)"),
     json: bool = typer.Option(False, "--json", help="print the metrics JSON to stdout instead of the table"),
 ) -> None:
     """Reach to random goals in task space and measure tracking against the desired path."""
@@ -87,6 +95,12 @@ def reach(
     if decode is not None and decode not in DECODES:
         raise UserError(f"--decode {decode!r} is not one of {', '.join(DECODES)}")
     rm = load_robot(robot, model, site, body, offset)
+    from spikeosc.control.osc import check_law
+
+    try:
+        check_law(law, task, rm.n)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     prof = profile_for(rm, home=home, domain_deg=domain_deg, kp=kp, kv=kv, force_limit=force_limit,
                        max_dim=max_dim, control_period=control_period)
     if controller_file is not None:  # before any work: a file for another robot is refused
@@ -94,9 +108,13 @@ def reach(
         from spikeosc.nef.compiled import CompiledFileError
         from spikeosc.robots.fingerprint import fingerprint
 
+        from spikeosc.experiments.neural import check_compiled_law
+
         try:
-            load_compiled(controller_file).check_model(fingerprint(rm))
-        except CompiledFileError as exc:
+            comp = load_compiled(controller_file)
+            comp.check_model(fingerprint(rm))
+            check_compiled_law(comp, law, task)
+        except (CompiledFileError, ValueError) as exc:
             raise UserError(str(exc)) from None
     try:
         out = ensure_writable_dir(out)
@@ -119,7 +137,7 @@ def reach(
     reach_cfg = prof.reach_config(reaches)
     with output_lock(out):
         _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file,
-             opts if controller == "neural" else None, json)
+             opts if controller == "neural" else None, json, law, task)
 
 
 # Everything a reach run may write into --out; what this run did not write is an earlier run's.
@@ -138,15 +156,18 @@ def _remove_stale(out: Path, written: dict, keep: Path | None) -> None:
         path.unlink()
 
 
-def _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file, opts, json) -> None:
-    from spikeosc.experiments.reach import analytical, run_reach, write_reach_outputs
+def _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file, opts, json,
+         law="jt", task="position") -> None:
+    from spikeosc.control.osc import AnalyticalController
+    from spikeosc.experiments.reach import run_reach, write_reach_outputs
 
     steps = int(round(reach_cfg.n_reaches * (reach_cfg.reach_time + reach_cfg.hold_time) / pcfg.control_period))
     if controller == "analytical":
         with progress_bar(f"reaching ({controller})", steps) as update:
-            result = run_reach(rm, analytical(rm), controller, seed, reach=reach_cfg, plant=pcfg,
-                               profile=prof, on_progress=update,
-                               extra_params={"profile": prof.to_dict()})
+            ctrl = AnalyticalController(rm, law=law, task=task, home=np.array(prof.home))
+            result = run_reach(rm, ctrl, controller, seed, reach=reach_cfg, plant=pcfg,
+                               profile=prof, on_progress=update, task=task,
+                               extra_params={"profile": prof.to_dict(), "law": law, "task": task})
         written = write_reach_outputs(result, out, f"{rm.name}: {controller} controller, seed {seed}")
     else:
         from spikeosc.experiments.neural import run_neural_reach
@@ -155,7 +176,8 @@ def _run(controller, rm, prof, pcfg, reach_cfg, seed, out, controller_file, opts
         try:
             with progress_bar("reaching (neural)", steps) as update:
                 result, written = run_neural_reach(rm, opts, seed, reach_cfg, pcfg, out, controller_file,
-                                                   on_progress=update, log=stderr.print, profile=prof)
+                                                   on_progress=update, log=stderr.print, profile=prof,
+                                                   law=law, task=task)
         except (ValueError, CompiledFileError) as exc:
             raise UserError(str(exc)) from None
     _remove_stale(out, written, controller_file)

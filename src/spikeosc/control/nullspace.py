@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from spikeosc.control.osc import task_jacobian
+from spikeosc.control.osc import damped_inverse, task_jacobian
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ class PostureTask:
             M = self.robot.mass_matrix(q[b])
             J = task_jacobian(self.robot, q[b], self.task)
             Minv_Jt = np.linalg.solve(M, J.T)
-            Lam = np.linalg.pinv(J @ Minv_Jt)  # pinv: an arm that cannot move along every axis
+            Lam = damped_inverse(J @ Minv_Jt)  # damped: an arm that cannot move along every axis
             Jbar = Minv_Jt @ Lam
             tau0 = self.kp * (self.rest - q[b]) - self.kd * qdot[b]
             out[b] = (np.eye(n) - J.T @ Jbar.T) @ tau0

@@ -201,11 +201,46 @@ def task_jacobian(robot: RobotModel, q: np.ndarray, task: str = "position") -> n
     return robot.jacobian(q)
 
 
+# Damping of the task inertia's inverse (dimensionless, on J M^-1 J^T scaled to a mean diagonal
+# of 1 per block, `damped_inverse`): eigen-directions with scaled inverse mass s get s / (s^2 + rho^2) instead of
+# 1 / s, a relative change of rho^2 / s^2 (1 % at s = 10 rho = 0.03). Over the reach domains the
+# smallest s is 0.21 on Neurobot, 0.33 on the FR3's position task and 0.021 on its 6-D pose task
+# (position and orientation couple; largest entry of Lambda off by 1.9 % there), measured at 200
+# random postures of each profile's domain. As the arm nears a singularity (s -> 0) the mass along the lost direction
+# peaks at 1 / (2 rho) = 167 times the diagonal's scale and then falls to zero, so the inertia law
+# never commands an unbounded force along a direction the arm can no longer move in, and Lambda
+# stays continuous (a pseudo-inverse jumps there).
+LAMBDA_DAMPING = 0.003
+
+
+def damped_inverse(A: np.ndarray, rho: float = LAMBDA_DAMPING) -> np.ndarray:
+    """The damped inverse of a symmetric positive semi-definite A, 3 x 3 or 6 x 6 (a position, or
+    a position and an orientation block; LAMBDA_DAMPING says why).
+
+    Steps: 1. D = c^-1/2 per 3 x 3 diagonal block, c the block's mean diagonal (trace / 3), so
+    that D A D is dimensionless and one rho serves force and moment rows of any units; a scalar
+    per block keeps the result rotation-equivariant (R A R^T -> R X R^T for a rotation R of the
+    task axes), which the layered compiler's first-joint symmetry relies on; 2. the
+    eigen-decomposition D A D = V diag(s) V^T (s clipped at 0); 3. D V diag(s / (s^2 + rho^2))
+    V^T D."""
+    A = np.asarray(A, dtype=float)
+    if A.shape not in ((3, 3), (6, 6)):
+        raise ValueError(f"the task inertia's inverse is 3 x 3 or 6 x 6, got {A.shape}")
+    c = np.repeat([np.trace(A[i:i + 3, i:i + 3]) / 3.0 for i in range(0, len(A), 3)], 3)
+    d = np.where(c > 1e-300, 1.0 / np.sqrt(np.abs(c) + 1e-300), 0.0)             # step 1
+    s, V = np.linalg.eigh(d[:, None] * A * d[None, :])                         # step 2
+    s = np.clip(s, 0.0, None)
+    inv = (V * (s / (s**2 + rho**2))) @ V.T                                     # step 3
+    return d[:, None] * inv * d[None, :]
+
+
 def task_inertia(robot: RobotModel, q: np.ndarray, task: str = "position") -> np.ndarray:
-    """Lambda(q) = (J M^-1 J^T)^-1 at one q (pinv: an arm that cannot move along every axis)."""
+    """Lambda(q) = (J M^-1 J^T)^-1 at one q, M from MuJoCo (mj_fullM), the inverse damped near
+    singularities (`damped_inverse`, LAMBDA_DAMPING: within 2 % of the exact inverse over the
+    reach domains)."""
     J = task_jacobian(robot, q, task)
     M = robot.mass_matrix(q)
-    return np.linalg.pinv(J @ np.linalg.solve(M, J.T))
+    return damped_inverse(J @ np.linalg.solve(M, J.T))
 
 
 def nominal_task_mass(robot: RobotModel, q: np.ndarray, task: str = "position") -> np.ndarray:

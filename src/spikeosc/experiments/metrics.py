@@ -53,3 +53,20 @@ def reach_metrics(log: dict[str, np.ndarray], traj: ReachTrajectory, b: int = 0)
         out["max_joint_offset_deg"] = np.rad2deg(
             np.abs(log["q"][:, b] - np.asarray(traj.centre_q)).max(axis=0))
     return out
+
+
+def path_deviation(log: dict, traj, b: int = 0) -> np.ndarray:
+    """Per reach, the largest distance (m) of the end effector from the straight segment between
+    the reach's start and goal, over the reach and its hold."""
+    t, x = log["t"], log["x"][:, b]
+    idx = traj.reach_index(t)
+    out = []
+    for r in range(len(traj.goals)):
+        sel = idx == r
+        if not sel.any():
+            break
+        a = traj.start if r == 0 else traj.goals[r - 1]
+        d = traj.goals[r] - a
+        s = np.clip((x[sel] - a) @ d / max(float(d @ d), 1e-300), 0.0, 1.0)
+        out.append(float(np.max(np.linalg.norm(x[sel] - (a + s[:, None] * d), axis=1))))
+    return np.array(out)

@@ -43,10 +43,15 @@ class NeuralOptions:
 
 
 def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None, progress=None,
-                gravity: bool = True, pattern: str | None = None):
+                gravity: bool = True, pattern: str | None = None, law: str = "jt",
+                task: str = "position"):
     """Factorize the robot's control law over its profile's domain (joint box around the
     nominal posture, force limit, maximum pool dimension) and compile it into spiking pools.
-    gravity=False compiles J^T f alone (for a robot that compensates gravity, e.g. a Franka)."""
+    gravity=False compiles J^T f alone (for a robot that compensates gravity, e.g. a Franka).
+
+    law "inertia" compiles J^T Lambda(q) S^-1 f (S = control.osc.nominal_task_mass at the
+    profile's home) and task "pose" the 6-D J^T with f3..f5 within the profile's moment limit
+    (spikeosc.factor.layered); the file's settings record law, task, scale and moment range."""
     from spikeosc.factor import factor_robot
     from spikeosc.nef import compile_controller
     from spikeosc.robots.fingerprint import fingerprint
@@ -54,9 +59,12 @@ def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None,
 
     profile = profile or robot_profile(robot)
     pattern = pattern or profile.layering
+    law_kw = law_args(robot, profile, law, task)
+    if law != "jt" or task != "position":
+        pattern = "force-last"  # the only layering of the inertia law and the pose task
     fact = factor_robot(robot, max_dim=profile.max_dim, force_range=profile.gains.force_limit,
                         domain=(np.array(profile.domain_lo), np.array(profile.domain_hi)),
-                        gravity=gravity, pattern=pattern)
+                        gravity=gravity, pattern=pattern, **law_kw)
     extra = {} if opts.noise_t_avg is None else {"noise_t_avg": opts.noise_t_avg}
     compiled = compile_controller(
         fact, neurons=opts.neurons, neuron=opts.neuron, encoders=opts.encoders, tuning=opts.tuning, seed=seed,
@@ -65,8 +73,38 @@ def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None,
     compiled.model = fingerprint(robot)
     compiled.settings.update({"domain_lo": list(profile.domain_lo), "domain_hi": list(profile.domain_hi),
                               "force_range": profile.gains.force_limit, "gravity": bool(gravity),
-                              "pattern": pattern, "layers": fact.n_layers})
+                              "pattern": pattern, "layers": fact.n_layers, **law_settings(law_kw)})
     return compiled
+
+
+def law_args(robot: RobotModel, profile, law: str, task: str) -> dict:
+    """factor_robot's law, task, moment_range and scale for the profile: S (the inertia law's
+    scale) = control.osc.nominal_task_mass at the profile's home, the moment range = the
+    orientation PD's moment clip. ValueError for an unknown law or task, or a pose task on an
+    arm without orientation gains (fewer than 6 joints)."""
+    from spikeosc.control.osc import check_law, nominal_task_mass
+
+    check_law(law, task, robot.n)
+    if task == "pose" and profile.orientation is None:
+        raise ValueError("the pose task needs the profile's orientation gains (arms with >= 6 joints)")
+    scale = nominal_task_mass(robot, np.array(profile.home), task) if law == "inertia" else None
+    return {"law": law, "task": task, "scale": scale,
+            "moment_range": profile.orientation.moment_limit if task == "pose" else None}
+
+
+def law_settings(law_kw: dict) -> dict:
+    """law_args as a compiled file's settings keys (JSON values)."""
+    scale = law_kw["scale"]
+    return {**law_kw, "scale": None if scale is None else [float(v) for v in scale]}
+
+
+def check_compiled_law(compiled, law: str, task: str) -> None:
+    """ValueError unless the compiled file computes `law` for `task` (files without the keys are
+    the J^T position law)."""
+    got = (compiled.settings.get("law", "jt"), compiled.settings.get("task", "position"))
+    if got != (law, task):
+        raise ValueError(f"the controller file computes the {got[0]} law for the {got[1]} task, "
+                         f"not the {law} law for the {task} task (build it with --law {law} --task {task})")
 
 
 def load_compiled(path: str | Path):
@@ -162,12 +200,14 @@ def raster_figure(times, neurons, ctrl, log, window: tuple[float, float], out: P
 
 
 def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg, out: Path,
-                     controller_file: Path | None = None, on_progress=None, log=print, profile=None):
+                     controller_file: Path | None = None, on_progress=None, log=print, profile=None,
+                     law: str = "jt", task: str = "position"):
     """The reaching task driven by the spiking controller, with torque error and Fig. 1B.
 
-    Builds the controller (and saves it as DIR/controller.npz) unless a file is given. The
-    analytical controller is evaluated on the same measured states at every step as the
-    reference for the torque error.
+    Builds the controller for `law` and `task` (and saves it as DIR/controller.npz) unless a
+    file is given (which must compute the same law and task). The analytical controller of the
+    same law is evaluated on the same measured states at every step as the reference for the
+    torque error.
     """
     import time
 
@@ -181,10 +221,11 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     if controller_file is not None:
         compiled = load_compiled(controller_file)
         compiled.check_model(fingerprint(robot))
+        check_compiled_law(compiled, law, task)
         source = str(controller_file)
     else:
         t0 = time.perf_counter()
-        compiled = compile_for(robot, opts, seed, profile=profile)
+        compiled = compile_for(robot, opts, seed, profile=profile, law=law, task=task)
         log(f"built the controller ({opts.neurons} {opts.neuron} neurons per pool) in {time.perf_counter() - t0:.1f} s")
         compiled.save(out / "controller.npz")
         source = str(out / "controller.npz")
@@ -195,8 +236,9 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     k1 = int(round((r * seg + reach_cfg.reach_time) / plant_cfg.control_period))
     rec = SpikeRecorder(ctrl, k0, k1)
     result = run_reach(
-        robot, ctrl, "neural", seed, reach=reach_cfg, plant=plant_cfg, profile=profile,
-        reference=AnalyticalController(robot), on_progress=on_progress, on_step=rec,
+        robot, ctrl, "neural", seed, reach=reach_cfg, plant=plant_cfg, profile=profile, task=task,
+        reference=AnalyticalController(robot, law=law, task=task, home=np.array(profile.home)),
+        on_progress=on_progress, on_step=rec,
         extra_params={"neural": opts.to_dict(), "controller_file": source,
                       "runtime": {"dt": ctrl.dt, "control_period": ctrl.control_period,
                                   "filter_tau": ctrl.filter_tau, "latency": ctrl.latency,

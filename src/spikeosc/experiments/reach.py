@@ -16,7 +16,7 @@ from spikeosc.control.osc import (AnalyticalController, Gains, OrientationGains,
 from spikeosc.control.trajectory import ReachConfig, ReachTrajectory, make_reach_trajectory
 from spikeosc.experiments import figures
 from spikeosc.experiments.io import write_json, write_npz
-from spikeosc.experiments.metrics import reach_metrics
+from spikeosc.experiments.metrics import path_deviation, reach_metrics
 from spikeosc.robots.model import RobotModel
 from spikeosc.sim.loop import Controller, run_loop
 from spikeosc.sim.plant import Plant, PlantConfig
@@ -110,6 +110,7 @@ def run_reach(
     m = reach_metrics(log, traj)
     m["force_clip_fraction"] = pd.clip_fraction
     m["force_clip_fraction_per_axis"] = pd.clipped_components / max(pd.steps, 1)
+    m["path_deviation_max_m"] = path_deviation(log, traj)
     if "orientation_error" in log:
         oe = log["orientation_error"][:, 0]
         m["orientation_rmse_rad"] = float(np.sqrt(np.mean(oe**2)))

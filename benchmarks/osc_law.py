@@ -1,0 +1,238 @@
+"""Operational-space law benchmark (issue 17): the J^T and inertia laws on Neurobot, and the FR3's
+pose task, analytical and neural, same goals for both controllers.
+
+    python benchmarks/osc_law.py --seeds 0,1,2 --reaches 10 --out out/osc_law
+    python benchmarks/osc_law.py --parts neurobot --plants default,ideal --seeds 0 --reaches 4
+
+Steps:
+  1. Neurobot, per law (jt, inertia): the network is built once (seed 0, the profile's neurons,
+     cached in --out); per seed and plant (--plants: the profile's plant, and/or the ideal plant
+     without friction, damping, motor curve and quantization), the analytical and the neural
+     controller reach to the same goals at the same gains (control.osc.nominal_task_mass says
+     why they are equal); per reach the largest distance from the straight segment.
+  2. FR3, the pose task (position and the start orientation, f* of 6, the J^T law: the inertia
+     law's J^T Lambda depends on 6 of the FR3's joints and pools take 3): analytical and neural,
+     position and orientation RMSE, and the analytical run without the posture task, which shows
+     the second task (the null-space posture PD) holding the joints.
+  3. Prints the targets table, writes osc_law.json and two figures: deviation.png (per-reach
+     maximum deviation, jt against inertia, per controller and plant) and fr3_pose.png
+     (position and orientation error over time, analytical and neural).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from spikeosc.experiments.io import to_json
+from spikeosc.experiments.neural import NeuralOptions, compile_for
+from spikeosc.experiments.osc_law import run_law_reach
+from spikeosc.experiments.reach import plant_config
+from spikeosc.nef.compiled import CompiledController
+from spikeosc.robots.model import RobotModel
+from spikeosc.robots.profile import robot_profile
+
+
+def compiled_for(robot, prof, opts, law, task, out: Path):
+    path = out / f"{robot.name}_{law}_{task}_{opts.neurons}.npz"
+    if path.is_file():
+        comp = CompiledController.load(path)
+        return comp, comp.build_time_s
+    t0 = time.perf_counter()
+    comp = compile_for(robot, opts, 0, profile=prof, law=law, task=task)
+    comp.save(path)
+    return comp, time.perf_counter() - t0
+
+
+def run_row(robot, kind, seed, cfg, prof, law, task, opts, comp, plant) -> dict:
+    t0 = time.perf_counter()
+    r = run_law_reach(robot, kind, seed, cfg, prof, law=law, task=task, opts=opts, compiled=comp,
+                      plant=plant)
+    m = r.metrics
+    row = {"controller": kind, "law": law, "task": task, "seed": seed,
+           "rmse_m": m["rmse_m"], "rmse_norm_m": float(np.linalg.norm(m["rmse_m"])),
+           "path_deviation_max_m": m["path_deviation_max_m"],
+           "clip": m["force_clip_fraction"], "max_error_m": m["max_error_m"],
+           "max_joint_offset_deg": m.get("max_joint_offset_deg"), "wall_s": time.perf_counter() - t0}
+    if "orientation_rmse_rad" in m:
+        row["orientation_rmse_rad"] = m["orientation_rmse_rad"]
+        row["t"] = r.log["t"]
+        row["pos_err_m"] = np.linalg.norm(r.log["x"][:, 0] - r.log["x_des"][:, 0], axis=1)
+        row["orient_err_rad"] = r.log["orientation_error"][:, 0]
+    if kind == "neural":
+        row["torque_error"] = m.get("torque_error")
+        row["neurons"], row["pools"], row["layers"] = (r.params["neurons"], r.params["pools"],
+                                                       r.params["layers"])
+    print(robot.name, law, task, kind, seed, f"rmse {row['rmse_norm_m'] * 1e3:.2f} mm",
+          f"dev {np.round(row['path_deviation_max_m'] * 1e3, 2)} mm",
+          f"orient {row.get('orientation_rmse_rad', float('nan')):.4f} rad", f"{row['wall_s']:.0f} s",
+          flush=True)
+    return row
+
+
+def neurobot(seeds, reaches, plants, out: Path, neurons) -> dict:
+    robot = RobotModel.builtin("neurobot")
+    prof = robot_profile(robot)
+    opts = NeuralOptions(neurons=neurons or prof.neurons, decode=prof.decode)
+    cfg = prof.reach_config(reaches)
+    res = {"runs": [], "build": {}}
+    for law in ("jt", "inertia"):                                            # step 1
+        comp, build_s = compiled_for(robot, prof, opts, law, "position", out)
+        res["build"][law] = {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s}
+        for plant_name in plants:
+            plant = prof.plant if plant_name == "default" else plant_config(True, (), base=prof.plant)
+            for seed in seeds:
+                for kind in ("analytical", "neural"):
+                    row = run_row(robot, kind, seed, cfg, prof, law, "position", opts, comp, plant)
+                    row["plant"] = plant_name
+                    res["runs"].append(row)
+    return res
+
+
+def fr3_pose(seeds, reaches, out: Path, neurons) -> dict:
+    robot = RobotModel.builtin("fr3")
+    prof = robot_profile(robot)
+    opts = NeuralOptions(neurons=neurons or prof.neurons, decode=prof.decode)
+    cfg = prof.reach_config(reaches)
+    comp, build_s = compiled_for(robot, prof, opts, "jt", "pose", out)            # step 2
+    res = {"build": {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s},
+           "runs": []}
+    for seed in seeds:
+        for kind in ("analytical", "neural"):
+            res["runs"].append(run_row(robot, kind, seed, cfg, prof, "jt", "pose", opts, comp, prof.plant))
+    row = run_row(robot, "analytical", seeds[0], cfg, replace(prof, posture=None), "jt", "pose", opts,
+                  comp, prof.plant)
+    row["posture"] = False
+    res["runs"].append(row)
+    return res
+
+
+def table_neurobot(res) -> list[dict]:
+    rows = []
+    for plant in sorted({r["plant"] for r in res["runs"]}):
+        for kind in ("analytical", "neural"):
+            dev = {law: np.concatenate([r["path_deviation_max_m"] for r in res["runs"]
+                                        if (r["plant"], r["controller"], r["law"]) == (plant, kind, law)])
+                   for law in ("jt", "inertia")}
+            rows.append({"plant": plant, "controller": kind, "reaches": len(dev["jt"]),
+                         "dev_median_mm": {k: float(np.median(v) * 1e3) for k, v in dev.items()},
+                         "dev_ratio_jt_over_inertia": float(np.median(dev["jt"]) / np.median(dev["inertia"]))})
+        for law in ("jt", "inertia"):
+            an = {r["seed"]: r["rmse_norm_m"] for r in res["runs"]
+                  if (r["plant"], r["controller"], r["law"]) == (plant, "analytical", law)}
+            ne = {r["seed"]: r["rmse_norm_m"] for r in res["runs"]
+                  if (r["plant"], r["controller"], r["law"]) == (plant, "neural", law)}
+            rows.append({"plant": plant, "law": law,
+                         "rmse_ratio_neural_over_analytical": float(np.median([ne[s] / an[s] for s in ne]))})
+    return rows
+
+
+def figures(nb, fr, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if nb:
+        groups = sorted({(r["plant"], r["controller"]) for r in nb["runs"]})
+        fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3.2), squeeze=False)
+        for ax, (plant, kind) in zip(axes[0], groups):
+            for law, c in (("jt", "tab:red"), ("inertia", "tab:blue")):
+                d = np.concatenate([r["path_deviation_max_m"] for r in nb["runs"]
+                                    if (r["plant"], r["controller"], r["law"]) == (plant, kind, law)])
+                ax.plot(np.arange(len(d)), d * 1e3, "o", color=c, label=law, ms=4)
+                ax.axhline(np.median(d) * 1e3, color=c, lw=1)
+            ax.set_title(f"Neurobot {kind}, {plant} plant", fontsize=9)
+            ax.set_xlabel("reach (seeds in turn)")
+            ax.set_ylabel("max deviation from the line (mm)")
+            ax.set_ylim(bottom=0)
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "deviation.png", dpi=120)
+        plt.close(fig)
+    if fr:
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        seed = fr["runs"][0]["seed"]
+        for r in fr["runs"]:
+            if r["seed"] != seed or r.get("posture") is False:
+                continue
+            a1.plot(r["t"], r["pos_err_m"] * 1e2, lw=0.8, label=r["controller"])
+            a2.plot(r["t"], r["orient_err_rad"], lw=0.8, label=r["controller"])
+        a1.set_ylabel("|x_des - x| (cm)")
+        a2.set_ylabel("orientation error (rad)")
+        a2.set_xlabel("t (s)")
+        a1.set_title(f"FR3 pose task (J^T law), seed {seed}: position and orientation error")
+        a1.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out / "fr3_pose.png", dpi=120)
+        plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--parts", default="neurobot,fr3")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--reaches", type=int, default=10)
+    ap.add_argument("--fr3-seeds", default=None, help="default --seeds")
+    ap.add_argument("--fr3-reaches", type=int, default=None, help="default --reaches")
+    ap.add_argument("--plants", default="default,ideal", help="default (the profile's) and/or ideal")
+    ap.add_argument("--neurons", type=int, default=None, help="per pool; default the profile's")
+    ap.add_argument("--out", type=Path, default=Path("out/osc_law"))
+    a = ap.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    seeds = [int(s) for s in a.seeds.split(",")]
+    parts = a.parts.split(",")
+    nb = neurobot(seeds, a.reaches, a.plants.split(","), a.out, a.neurons) if "neurobot" in parts else None
+    fr = (fr3_pose([int(s) for s in (a.fr3_seeds or a.seeds).split(",")], a.fr3_reaches or a.reaches,
+                   a.out, a.neurons) if "fr3" in parts else None)
+    doc = {"args": vars(a)}                                                      # step 3
+    if nb:
+        doc["neurobot"] = {"table": table_neurobot(nb), **nb}
+        print("\nNeurobot: median per-reach max deviation from the straight line (mm)")
+        for row in doc["neurobot"]["table"]:
+            if "controller" in row:
+                d = row["dev_median_mm"]
+                print(f"  {row['plant']:8} {row['controller']:10} jt {d['jt']:6.2f}  inertia {d['inertia']:6.2f}"
+                      f"  jt/inertia {row['dev_ratio_jt_over_inertia']:5.2f}  ({row['reaches']} reaches)")
+            else:
+                print(f"  {row['plant']:8} {row['law']:8} neural/analytical RMSE {row['rmse_ratio_neural_over_analytical']:.2f}")
+        print("  networks:", nb["build"])
+    if fr:
+        an = [r for r in fr["runs"] if r["controller"] == "analytical" and r.get("posture") is not False]
+        ne = [r for r in fr["runs"] if r["controller"] == "neural"]
+        nopost = [r for r in fr["runs"] if r.get("posture") is False]
+        summ = {"position_rmse_m": {k: float(np.median([r["rmse_norm_m"] for r in v])) for k, v in
+                                    (("analytical", an), ("neural", ne))},
+                "orientation_rmse_rad": {k: float(np.median([r["orientation_rmse_rad"] for r in v])) for k, v in
+                                         (("analytical", an), ("neural", ne))},
+                "neurons": ne[0]["neurons"], "pools": ne[0]["pools"], "layers": ne[0]["layers"],
+                "max_joint_offset_deg": {"with posture": np.max([r["max_joint_offset_deg"] for r in an], axis=0),
+                                         "without posture": nopost[0]["max_joint_offset_deg"]},
+                "build": fr["build"]}
+        summ["ratio"] = {k: summ[k]["neural"] / summ[k]["analytical"] for k in ("position_rmse_m", "orientation_rmse_rad")}
+        doc["fr3_pose"] = {"summary": summ, **fr}
+        print("\nFR3 pose task (J^T law):")
+        print(f"  position RMSE  analytical {summ['position_rmse_m']['analytical'] * 100:.2f} cm  neural "
+              f"{summ['position_rmse_m']['neural'] * 100:.2f} cm  ratio {summ['ratio']['position_rmse_m']:.2f}")
+        print(f"  orientation RMSE analytical {summ['orientation_rmse_rad']['analytical']:.4f} rad  neural "
+              f"{summ['orientation_rmse_rad']['neural']:.4f} rad  ratio {summ['ratio']['orientation_rmse_rad']:.2f}")
+        print(f"  network: {summ['neurons']} neurons, {summ['pools']} pools, {summ['layers']} layers, "
+              f"build {fr['build']['build_s']:.0f} s")
+        print(f"  max joint offset from the posture (deg): with the posture task "
+              f"{np.round(summ['max_joint_offset_deg']['with posture'], 1)}, without "
+              f"{np.round(summ['max_joint_offset_deg']['without posture'], 1)}")
+    figures(nb, fr, a.out)
+    for part in ("neurobot", "fr3_pose"):  # the time series stay in the figures, not the JSON
+        for r in doc.get(part, {}).get("runs", []):
+            for k in ("t", "pos_err_m", "orient_err_rad"):
+                r.pop(k, None)
+    (a.out / "osc_law.json").write_text(to_json(doc) + "\n")
+    print(f"wrote {a.out}/osc_law.json, deviation.png, fr3_pose.png")
+
+
+if __name__ == "__main__":
+    main()
