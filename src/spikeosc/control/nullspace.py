@@ -15,8 +15,9 @@ network's delay. The spiking network computes the position task's torques.
 
 With the pose task (`task="pose"`) the filter uses the 6 x n Jacobian and the 6-D Lambda: on a
 7-joint arm one joint-space direction is left (the elbow's swivel about the shoulder-wrist
-line), and the posture PD acts in it alone. Lambda here is the same (J M^-1 J^T)^-1 that the
-inertia law uses (`control.osc.task_inertia`), so the filter is consistent with either law.
+line), and the posture PD acts in it alone. Lambda here is the same damped (J M^-1 J^T)^-1
+that the inertia law uses (`control.osc.damped_inverse`), so the filter stays consistent with
+either law and bounded where the arm nears a singularity.
 """
 
 from __future__ import annotations

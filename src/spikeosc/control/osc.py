@@ -3,6 +3,15 @@
 The host computes f* = kp (x_des - x) - kv xdot from measured state; a controller maps (q, f*) to
 joint torques. `AnalyticalController` does it exactly, Gamma = J(q)^T f* + Gamma_g(q); the neural
 controller approximates the same map with spiking pools and has the same call shape.
+
+The full operational-space law (issue 17, the paper's Section V future work):
+- law "inertia": Gamma = J^T Lambda(q) S^-1 f* + Gamma_g, Lambda = (J M^-1 J^T)^-1 (Khatib 1987)
+  with a damped inverse near singularities (`damped_inverse`, `LAMBDA_DAMPING`) and S the
+  nominal task mass (`nominal_task_mass`: the same gains mean the same stiffness);
+- task "pose": J is 6 x n (linear rows, then angular), f* = (force, moment) from `PosePD`, the
+  orientation error the rotation vector of R_des R^T (`orientation_error`), the orientation
+  gains `OrientationGains` (robots.profile.derived_orientation_gains sizes them);
+- the null-space posture task (control.nullspace.PostureTask) filtered with the same Lambda.
 """
 
 from __future__ import annotations
