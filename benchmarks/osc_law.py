@@ -12,8 +12,9 @@ Steps:
      why they are equal); per reach the largest distance from the straight segment.
   2. FR3, the pose task (position and the start orientation, f* of 6, the J^T law: the inertia
      law's J^T Lambda depends on 6 of the FR3's joints and pools take 3): analytical and neural,
-     position and orientation RMSE, and the analytical run without the posture task, which shows
-     the second task (the null-space posture PD) holding the joints.
+     position and orientation RMSE; the second task (the null-space posture PD): the arm starts
+     turned along the pose task's null space and the posture task brings it back, with the pose
+     errors of the same run without it beside (`null_space_demo`).
   3. Prints the targets table, writes osc_law.json and two figures: deviation.png (per-reach
      maximum deviation, jt against inertia, per controller and plant) and fr3_pose.png
      (position and orientation error over time, analytical and neural).
@@ -104,11 +105,34 @@ def fr3_pose(seeds, reaches, out: Path, neurons) -> dict:
     for seed in seeds:
         for kind in ("analytical", "neural"):
             res["runs"].append(run_row(robot, kind, seed, cfg, prof, "jt", "pose", opts, comp, prof.plant))
-    row = run_row(robot, "analytical", seeds[0], cfg, replace(prof, posture=None), "jt", "pose", opts,
-                  comp, prof.plant)
-    row["posture"] = False
-    res["runs"].append(row)
+    res["null_space"] = null_space_demo(robot, prof, seeds[0])
     return res
+
+
+def null_space_demo(robot, prof, seed: int, swivel: float = 0.3) -> dict:
+    """The second task: start the FR3 turned `swivel` rad along the pose task's one null-space
+    direction (the elbow's swivel: the same hand pose to first order), reach once, and follow the
+    swivel coordinate s = n(q) . (q - rest) (n the unit null vector of J6(q)), with the posture
+    task and without it; the pose errors show whether the posture task disturbs the pose task."""
+    rest = np.array(prof.posture.rest)
+    n0 = np.linalg.svd(robot.pose_terms(rest)[2])[2][-1]
+    cfg = replace(prof.reach_config(1), start_q=tuple(rest + swivel * n0))
+    out = {"swivel_start_rad": swivel}
+    for name, p in (("with posture", prof), ("without posture", replace(prof, posture=None))):
+        r = run_law_reach(robot, "analytical", seed, cfg, p, law="jt", task="pose")
+        t, q = r.log["t"], r.log["q"][:, 0]
+        idx = np.arange(0, len(t), 50)
+        sw = []
+        for k in idx:
+            n = np.linalg.svd(robot.pose_terms(q[k])[2])[2][-1]
+            sw.append(float(np.sign(n @ n0) * n @ (q[k] - rest)))
+        out[name] = {"t": t[idx], "swivel_rad": np.array(sw),
+                     "position_rmse_m": float(np.linalg.norm(r.metrics["rmse_m"])),
+                     "orientation_rmse_rad": r.metrics["orientation_rmse_rad"],
+                     "swivel_end_of_reach_rad": sw[int(np.searchsorted(t[idx], cfg.reach_time))],
+                     "swivel_end_rad": sw[-1]}
+        print("null space", name, {k: v for k, v in out[name].items() if k not in ("t", "swivel_rad")}, flush=True)
+    return out
 
 
 def table_neurobot(res) -> list[dict]:
@@ -155,10 +179,10 @@ def figures(nb, fr, out: Path) -> None:
         fig.savefig(out / "deviation.png", dpi=120)
         plt.close(fig)
     if fr:
-        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 7))
         seed = fr["runs"][0]["seed"]
         for r in fr["runs"]:
-            if r["seed"] != seed or r.get("posture") is False:
+            if r["seed"] != seed:
                 continue
             a1.plot(r["t"], r["pos_err_m"] * 1e2, lw=0.8, label=r["controller"])
             a2.plot(r["t"], r["orient_err_rad"], lw=0.8, label=r["controller"])
@@ -167,6 +191,14 @@ def figures(nb, fr, out: Path) -> None:
         a2.set_xlabel("t (s)")
         a1.set_title(f"FR3 pose task (J^T law), seed {seed}: position and orientation error")
         a1.legend(fontsize=8)
+        ns = fr["null_space"]
+        for k in ("with posture", "without posture"):
+            a3.plot(ns[k]["t"], ns[k]["swivel_rad"], label=k)
+        a3.axhline(0.0, color="k", lw=0.5)
+        a3.set_ylabel("swivel from rest (rad)")
+        a3.set_xlabel("t (s)")
+        a3.set_title("second task: null-space posture, start swivelled (analytical, one reach)", fontsize=9)
+        a3.legend(fontsize=8)
         fig.tight_layout()
         fig.savefig(out / "fr3_pose.png", dpi=120)
         plt.close(fig)
@@ -202,16 +234,16 @@ def main() -> None:
                 print(f"  {row['plant']:8} {row['law']:8} neural/analytical RMSE {row['rmse_ratio_neural_over_analytical']:.2f}")
         print("  networks:", nb["build"])
     if fr:
-        an = [r for r in fr["runs"] if r["controller"] == "analytical" and r.get("posture") is not False]
+        an = [r for r in fr["runs"] if r["controller"] == "analytical"]
         ne = [r for r in fr["runs"] if r["controller"] == "neural"]
-        nopost = [r for r in fr["runs"] if r.get("posture") is False]
+        ns = fr["null_space"]
         summ = {"position_rmse_m": {k: float(np.median([r["rmse_norm_m"] for r in v])) for k, v in
                                     (("analytical", an), ("neural", ne))},
                 "orientation_rmse_rad": {k: float(np.median([r["orientation_rmse_rad"] for r in v])) for k, v in
                                          (("analytical", an), ("neural", ne))},
                 "neurons": ne[0]["neurons"], "pools": ne[0]["pools"], "layers": ne[0]["layers"],
-                "max_joint_offset_deg": {"with posture": np.max([r["max_joint_offset_deg"] for r in an], axis=0),
-                                         "without posture": nopost[0]["max_joint_offset_deg"]},
+                "null_space": {k: {kk: vv for kk, vv in v.items() if kk not in ("t", "swivel_rad")}
+                               for k, v in ns.items() if isinstance(v, dict)},
                 "build": fr["build"]}
         summ["ratio"] = {k: summ[k]["neural"] / summ[k]["analytical"] for k in ("position_rmse_m", "orientation_rmse_rad")}
         doc["fr3_pose"] = {"summary": summ, **fr}
@@ -222,14 +254,19 @@ def main() -> None:
               f"{summ['orientation_rmse_rad']['neural']:.4f} rad  ratio {summ['ratio']['orientation_rmse_rad']:.2f}")
         print(f"  network: {summ['neurons']} neurons, {summ['pools']} pools, {summ['layers']} layers, "
               f"build {fr['build']['build_s']:.0f} s")
-        print(f"  max joint offset from the posture (deg): with the posture task "
-              f"{np.round(summ['max_joint_offset_deg']['with posture'], 1)}, without "
-              f"{np.round(summ['max_joint_offset_deg']['without posture'], 1)}")
+        for k, v in summ["null_space"].items():
+            print(f"  second task, start swivelled {ns['swivel_start_rad']} rad, {k}: swivel at the end of the "
+                  f"reach {v['swivel_end_of_reach_rad']:+.3f} rad, of the hold {v['swivel_end_rad']:+.3f} rad; "
+                  f"position RMSE {v['position_rmse_m'] * 100:.2f} cm, orientation RMSE "
+                  f"{v['orientation_rmse_rad']:.4f} rad (analytical)")
     figures(nb, fr, a.out)
     for part in ("neurobot", "fr3_pose"):  # the time series stay in the figures, not the JSON
         for r in doc.get(part, {}).get("runs", []):
             for k in ("t", "pos_err_m", "orient_err_rad"):
                 r.pop(k, None)
+    for v in doc.get("fr3_pose", {}).get("null_space", {}).values():
+        if isinstance(v, dict):
+            v.pop("t", None)
     (a.out / "osc_law.json").write_text(to_json(doc) + "\n")
     print(f"wrote {a.out}/osc_law.json, deviation.png, fr3_pose.png")
 
