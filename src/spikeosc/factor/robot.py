@@ -56,9 +56,9 @@ def factor_robot(
     S = `scale`) and task "pose" (f = force and moment, |moment| <= moment_range) are layered."""
     ranges = law_ranges(robot.n, joint_range_deg, force_range, domain)
     if robot.n <= ONE_LAYER_MAX_JOINTS and law == "jt" and task == "position":
-        law = task_force_law(derive(robot), gravity=gravity)
+        sym = task_force_law(derive(robot), gravity=gravity)
         try:
-            return factorize(dict(zip(law.outputs, law.exprs)), ranges, max_dim=max_dim,
+            return factorize(dict(zip(sym.outputs, sym.exprs)), ranges, max_dim=max_dim,
                              n_mesh=n_mesh, robot=robot.name)
         except FactorizationError as exc:
             if "maximum pool dimension" not in str(exc):
