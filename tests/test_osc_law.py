@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from spikeosc.control.osc import (LAMBDA_DAMPING, AnalyticalController, PosePD, damped_inverse,
                                   inertia_map, nominal_task_mass, orientation_error, task_inertia)
+from spikeosc.experiments.neural import check_compiled_law
 from spikeosc.experiments.osc_law import run_law_reach
 from spikeosc.experiments.reach import plant_config
 from spikeosc.factor import factor_robot
@@ -147,6 +148,11 @@ def test_layered_inertia_network_matches_the_analytical_law_on_the_mesh():
     static = NeuralController(comp, decode="exact", seed=1).rates_decode(q, f, decode="exact")
     rel = np.sqrt(np.mean((static - want) ** 2)) / np.sqrt(np.mean(want**2))
     assert rel < 0.12
+    # a file records its law; a run asking for another law is refused in one line
+    comp.settings.update(law="inertia", task="position")
+    check_compiled_law(comp, "inertia", "position")
+    with pytest.raises(ValueError, match="computes the inertia law for the position task, not the jt law"):
+        check_compiled_law(comp, "jt", "position")
 
 
 def test_layered_pose_graph_of_the_fr3_is_the_6d_jt():
