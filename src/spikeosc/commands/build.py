@@ -75,6 +75,10 @@ def build(
     gravity: bool = typer.Option(True, "--gravity/--no-gravity", help="--no-gravity: compile J^T f alone, for a "
                                  "robot that compensates gravity itself (a Franka; `spikeosc drive` then sends "
                                  "the network's torque as it is)"),
+    law: str = typer.Option("jt", help="torque law: jt (J^T f) or inertia (J^T Lambda(q) f, the task-space "
+                            "inertia decoupling the task; layered)"),
+    task: str = typer.Option("position", help="task: position (f of 3) or pose (position and orientation, "
+                             "f of 6; arms with >= 6 joints; layered)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar or table"),
 ) -> None:
     """Compile the robot's task-space controller into spiking neuron pools, written to one file."""
@@ -117,11 +121,17 @@ def build(
     if neurons is None:
         neurons = prof.neurons
         check_build_memory(neurons, n_mesh, max_dim, encoders)
-    from spikeosc.experiments.neural import BuildExtras, NeuralOptions, controller_for
+    from spikeosc.experiments.neural import BuildExtras, NeuralOptions, controller_for, law_args
+
+    try:
+        law_args(rm, prof, law, task)  # an unknown law or task, or a pose task on a short arm
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
 
     opts = NeuralOptions(neurons=neurons, neuron=neuron, encoders=encoders, tuning=tuning, input_mode=input_mode,
                          noise_t_avg=noise_t_avg)
-    extras = BuildExtras(n_mesh=n_mesh, reg=reg, neuron_config=None if tau_ref is None else {"tau_ref": tau_ref})
+    extras = BuildExtras(n_mesh=n_mesh, reg=reg, neuron_config=None if tau_ref is None else {"tau_ref": tau_ref},
+                         law=law, task=task)
     # lazy: the bar starts when the pools do, after a factorization whose error is one line
     with progress_bar("compiling pools", 1, enabled=not quiet, lazy=True) as update:
         try:  # validated before it is written: never a file the loader would reject

@@ -12,6 +12,12 @@ acceleration, so it leaves the position task untouched whatever its gains. It ru
 not in neurons: it needs M(q) and J(q) at the measured state, which the host's model has (the
 host already evaluates J for the PD law's xdot), and its damping must not pass through the
 network's delay. The spiking network computes the position task's torques.
+
+With the pose task (`task="pose"`) the filter uses the 6 x n Jacobian and the 6-D Lambda: on a
+7-joint arm one joint-space direction is left (the elbow's swivel about the shoulder-wrist
+line), and the posture PD acts in it alone. Lambda here is the same damped (J M^-1 J^T)^-1
+that the inertia law uses (`control.osc.damped_inverse`), so the filter stays consistent with
+either law and bounded where the arm nears a singularity.
 """
 
 from __future__ import annotations
@@ -21,6 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numba
 import numpy as np
+
+from spikeosc.control.osc import damped_inverse, task_jacobian
 
 
 @dataclass(frozen=True)
@@ -69,8 +77,9 @@ PostureParams = namedtuple("PostureParams", ["kp", "kd", "rest"])
 class PostureTask:
     """tau_null for B robots: __call__(q, qdot) -> (B, n), the projected posture PD."""
 
-    def __init__(self, robot, gains: PostureGains):
+    def __init__(self, robot, gains: PostureGains, task: str = "position"):
         self.robot = robot
+        self.task = task
         self.gains = gains
         self.kp = np.asarray(gains.kp, dtype=float)
         self.kd = np.asarray(gains.kd, dtype=float)
@@ -85,11 +94,20 @@ class PostureTask:
         out = np.empty_like(q)
         for b in range(q.shape[0]):
             M = self.robot.mass_matrix(q[b])
-            J = self.robot.jacobian(q[b])
-            posture_torque(J, M, np.ascontiguousarray(q[b]), np.ascontiguousarray(qdot[b]),
-                           self.rest, self.kp, self.kd, out[b])
+            if self.task == "position":
+                J = self.robot.jacobian(q[b])
+                posture_torque(J, M, np.ascontiguousarray(q[b]), np.ascontiguousarray(qdot[b]),
+                               self.rest, self.kp, self.kd, out[b])
+                continue
+            J = task_jacobian(self.robot, q[b], self.task)
+            Minv_Jt = np.linalg.solve(M, J.T)
+            Lam = damped_inverse(J @ Minv_Jt)  # damped: an arm that cannot move along every axis
+            Jbar = Minv_Jt @ Lam
+            tau0 = self.kp * (self.rest - q[b]) - self.kd * qdot[b]
+            out[b] = (np.eye(q.shape[1]) - J.T @ Jbar.T) @ tau0
         return out
 
-    def compiled_params(self) -> PostureParams:
-        """This term for the engine's compiled backend (`spikeosc.engine.compiled`)."""
-        return PostureParams(self.kp, self.kd, self.rest)
+    def compiled_params(self) -> PostureParams | None:
+        """This term for the engine's compiled backend (`spikeosc.engine.compiled`); None (the
+        Python backend) for the pose task's 6-D filter, which is not compiled."""
+        return PostureParams(self.kp, self.kd, self.rest) if self.task == "position" else None

@@ -416,7 +416,7 @@ def check(episode) -> None:
         recorder_params(rec)
         if not isinstance(ctrl, kernels.Network):
             raise NotCompiled("a spike raster needs a neural controller")
-    if int(np.prod(np.shape(episode.pd.kp))) != 3:
+    if getattr(episode.pd, "dim", 3) != 3 or int(np.prod(np.shape(episode.pd.kp))) != 3:
         raise NotCompiled("the compiled task PD is the 3-D position law")
 
 

@@ -73,8 +73,11 @@ class BuildExtras:
     n_mesh: int = 10
     reg: float | None = None
     neuron_config: dict | None = None
+    law: str = "jt"  # control.osc.LAWS: J^T f, or J^T Lambda(q) f (issue 17)
+    task: str = "position"  # control.osc.TASKS: position, or pose (6-D f: force and moment)
 
     def compile_kwargs(self) -> dict:
+        """compile_controller's keyword arguments (the law and task go to the factorization)."""
         kw: dict = {"n_mesh": self.n_mesh}
         if self.reg is not None:
             kw["reg"] = self.reg
@@ -122,7 +125,11 @@ def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None,
     nominal posture, force limit, maximum pool dimension) and compile it into spiking pools.
     gravity=False compiles J^T f alone (for a robot that compensates gravity, e.g. a Franka).
     Raises spikeosc.factor.FactorizationError for a law that cannot be factorized, ValueError for
-    one with no pools."""
+    one with no pools.
+
+    extras.law "inertia" compiles J^T Lambda(q) S^-1 f (S = control.osc.nominal_task_mass at the
+    profile's home) and extras.task "pose" the 6-D J^T with f3..f5 within the profile's moment
+    limit (spikeosc.factor.layered); the file's settings record law, task, scale and moment range."""
     from spikeosc.factor import factor_robot
     from spikeosc.nef import compile_controller
     from spikeosc.robots.fingerprint import fingerprint
@@ -130,10 +137,13 @@ def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None,
 
     profile = profile or robot_profile(robot)
     pattern = pattern or profile.layering
+    law_kw = law_args(robot, profile, extras.law, extras.task)
+    if extras.law != "jt" or extras.task != "position":
+        pattern = "force-last"  # the only layering of the inertia law and the pose task
     t0 = time.perf_counter()
     fact = factor_robot(robot, max_dim=profile.max_dim, force_range=profile.gains.force_limit,
                         n_mesh=extras.n_mesh, domain=(np.array(profile.domain_lo), np.array(profile.domain_hi)),
-                        gravity=gravity, pattern=pattern)
+                        gravity=gravity, pattern=pattern, **law_kw)
     t_factor = time.perf_counter() - t0
     if not fact.pools:
         raise ValueError(f"the control law of {robot.name!r} has no pools to compile")
@@ -145,7 +155,7 @@ def compile_for(robot: RobotModel, opts: NeuralOptions, seed: int, profile=None,
     compiled.settings.update({"domain_lo": list(profile.domain_lo), "domain_hi": list(profile.domain_hi),
                               "force_range": profile.gains.force_limit, "gravity": bool(gravity),
                               "pattern": pattern, "layers": fact.n_layers, "max_dim": profile.max_dim,
-                              "factor_time_s": t_factor})
+                              "factor_time_s": t_factor, **law_settings(law_kw)})
     compiled.build_time_s += t_factor
     return compiled
 
@@ -175,7 +185,9 @@ def controller_for(robot: RobotModel, opts: NeuralOptions, seed: int, *, file: s
     from spikeosc.nef.validate import validate_controller
 
     if file is not None:
-        return ControllerSource(controller_file_for(file, robot), Path(file), built=False)
+        compiled = controller_file_for(file, robot)
+        check_compiled_law(compiled, extras.law, extras.task)
+        return ControllerSource(compiled, Path(file), built=False)
     target = None if save_to is None else Path(save_to)
     if cache_dir is not None:
         target = cached_controller_path(cache_dir, robot, opts, seed, profile, gravity, pattern, extras)
@@ -206,6 +218,36 @@ def controller_file_for(path: str | Path, robot: RobotModel):
     compiled = load_compiled(path)
     compiled.check_model(fingerprint(robot))
     return compiled
+
+
+def law_args(robot: RobotModel, profile, law: str, task: str) -> dict:
+    """factor_robot's law, task, moment_range and scale for the profile: S (the inertia law's
+    scale) = control.osc.nominal_task_mass at the profile's home, the moment range = the
+    orientation PD's moment clip. ValueError for an unknown law or task, or a pose task on an
+    arm without orientation gains (fewer than 6 joints)."""
+    from spikeosc.control.osc import check_law, nominal_task_mass
+
+    check_law(law, task, robot.n)
+    if task == "pose" and profile.orientation is None:
+        raise ValueError("the pose task needs the profile's orientation gains (arms with >= 6 joints)")
+    scale = nominal_task_mass(robot, np.array(profile.home), task) if law == "inertia" else None
+    return {"law": law, "task": task, "scale": scale,
+            "moment_range": profile.orientation.moment_limit if task == "pose" else None}
+
+
+def law_settings(law_kw: dict) -> dict:
+    """law_args as a compiled file's settings keys (JSON values)."""
+    scale = law_kw["scale"]
+    return {**law_kw, "scale": None if scale is None else [float(v) for v in scale]}
+
+
+def check_compiled_law(compiled, law: str, task: str) -> None:
+    """ValueError unless the compiled file computes `law` for `task` (files without the keys are
+    the J^T position law)."""
+    got = (compiled.settings.get("law", "jt"), compiled.settings.get("task", "position"))
+    if got != (law, task):
+        raise ValueError(f"the controller file computes the {got[0]} law for the {got[1]} task, "
+                         f"not the {law} law for the {task} task (build it with --law {law} --task {task})")
 
 
 def load_compiled(path: str | Path):
@@ -280,12 +322,13 @@ def raster_figure(times, neurons, ctrl, log, window: tuple[float, float], out: P
 
 def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg, out: Path,
                      controller_file: Path | None = None, on_progress=None, log=print, profile=None,
-                     host=(), adapt=None):
+                     host=(), adapt=None, law: str = "jt", task: str = "position"):
     """The reaching task driven by the spiking controller, with torque error and Fig. 1B.
 
-    Builds the controller (and saves it as DIR/controller.npz) unless a file is given. The
-    analytical controller is evaluated on the same measured states at every step as the
-    reference for the torque error.
+    Builds the controller for `law` and `task` (and saves it as DIR/controller.npz) unless a
+    file is given (which must compute the same law and task). The analytical controller of the
+    same law is evaluated on the same measured states at every step as the reference for the
+    torque error.
 
     With `adapt` (a `spikeosc.runtime.adaptive.AdaptiveConfig`) the adaptive pool joins the
     host terms: the file's adaptive section (learned decoders) if it has one, else a new pool.
@@ -299,7 +342,8 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
 
     out = Path(out)
     profile = profile or robot_profile(robot)
-    src = controller_for(robot, opts, seed, file=controller_file, save_to=out / "controller.npz", profile=profile)
+    src = controller_for(robot, opts, seed, file=controller_file, save_to=out / "controller.npz", profile=profile,
+                         extras=BuildExtras(law=law, task=task))
     compiled, source = src.compiled, str(src.path)
     if src.built:
         log(f"built the controller ({opts.neurons} {opts.neuron} neurons per pool) in {src.build_s:.1f} s")
@@ -317,8 +361,9 @@ def run_neural_reach(robot, opts: NeuralOptions, seed: int, reach_cfg, plant_cfg
     k1 = int(round((r * seg + reach_cfg.reach_time) / plant_cfg.control_period))
     rec = SpikeRaster(ctrl, k0, k1)
     result = run_reach(
-        robot, ctrl, "neural", seed, reach=reach_cfg, plant=plant_cfg, profile=profile,
-        reference=AnalyticalController(robot), on_progress=on_progress, recorders=[rec], host=host,
+        robot, ctrl, "neural", seed, reach=reach_cfg, plant=plant_cfg, profile=profile, task=task,
+        reference=AnalyticalController(robot, law=law, task=task, home=np.array(profile.home)),
+        on_progress=on_progress, recorders=[rec], host=host,
         extra_params={"neural": opts.to_dict(), "controller_file": source,
                       "runtime": {"dt": ctrl.dt, "control_period": ctrl.control_period,
                                   "filter_tau": ctrl.filter_tau, "latency": ctrl.latency,

@@ -11,11 +11,12 @@ import numpy as np
 
 import spikeosc
 from spikeosc.control.nullspace import PostureTask
-from spikeosc.control.osc import AnalyticalController, Gains, TaskDamping, TaskPD
+from spikeosc.control.osc import (AnalyticalController, Gains, OrientationGains, PosePD,
+                                  TaskDamping, TaskPD, check_law)
 from spikeosc.control.trajectory import ReachConfig, ReachTrajectory, make_reach_trajectory
 from spikeosc.experiments import figures
 from spikeosc.experiments.io import write_json, write_npz
-from spikeosc.experiments.metrics import EpisodeParts, episode_metrics, reach_metrics
+from spikeosc.experiments.metrics import EpisodeParts, episode_metrics, path_deviation, reach_metrics
 from spikeosc.robots.model import RobotModel
 from spikeosc import engine
 from spikeosc.sim.loop import Controller
@@ -71,28 +72,46 @@ def run_reach(
     recorders=(),
     backend: str = "auto",
     host=(),
+    task: str = "position",
+    orientation: OrientationGains | None = None,
 ) -> ReachResult:
     """Run the reaching task. Goals come from `np.random.default_rng(seed)`; the run is deterministic.
 
     `profile` (spikeosc.robots.profile.RobotProfile) supplies the gains, the posture task and
-    where the damping is computed, in place of those three arguments. `host` adds host terms
-    of the caller's (an adaptive pool, `spikeosc.runtime.adaptive.AdaptiveTerm`) after those.
-    The episode runs on the engine (`spikeosc.engine.run`): compiled unless a component has no
-    compiled form (an on_step hook, a Nengo controller, an adaptive pool), which
-    `log["python_because"]` names."""
+    where the damping is computed, in place of those three arguments (and the orientation gains).
+    `host` adds host terms of the caller's (an adaptive pool, `spikeosc.runtime.adaptive.
+    AdaptiveTerm`) after those. The episode runs on the engine (`spikeosc.engine.run`): compiled
+    unless a component has no compiled form (an on_step hook, a Nengo controller, an adaptive
+    pool, the pose task or the inertia law), which `log["python_because"]` names.
+
+    task "pose": the end effector also holds the orientation it has at the start pose (the
+    nominal posture) through every reach (control.osc.PosePD, a 6-D f*); the controller must
+    take (q, f*) with f* of 6 (force, moment), and the posture task acts in the pose task's null
+    space. The log gains `orientation_error` (rad) and the metrics its RMSE."""
     if profile is not None:
         gains, posture, damping_on_host = profile.gains, profile.posture, profile.damping_on_host
+        orientation = profile.orientation if orientation is None else orientation
+    check_law("jt", task, robot.n)
+    if task == "pose" and orientation is None:
+        raise ValueError("the pose task needs orientation gains (the robot profile's)")
     traj = make_reach_trajectory(robot, reach, np.random.default_rng(seed))
     centre = np.zeros(robot.n) if reach.centre_q is None else np.asarray(reach.centre_q, float)
     q_start = centre if reach.start_q is None else np.asarray(reach.start_q, float)
     p = Plant(robot, plant)
     # The host's own joint torques beside the controller's: the posture task of a redundant arm
     # and, where the profile says so, the PD law's damping (TaskDamping explains why).
-    terms = [] if posture is None else [PostureTask(robot, posture)]
-    if damping_on_host:
-        terms.append(TaskDamping(robot, gains.kv))
+    terms = [] if posture is None else [PostureTask(robot, posture, task=task)]
+    if task == "pose":
+        if damping_on_host:
+            terms.append(TaskDamping(robot, tuple(gains.kv) + (orientation.kw,) * 3))
+        pd = PosePD(robot, replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains,
+                    replace(orientation, kw=0.0) if damping_on_host else orientation,
+                    R_des=robot.pose_terms(q_start)[1])
+    else:
+        if damping_on_host:
+            terms.append(TaskDamping(robot, gains.kv))
+        pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
     terms.extend(host)
-    pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
     t0 = time.perf_counter()
     ep = engine.Episode(p, controller, pd, traj.duration, q_start, target=traj, host=terms,
                         reference=reference, recorders=tuple(recorders),
@@ -102,6 +121,11 @@ def run_reach(
     m = episode_metrics(log, reach_metrics(log, traj),
                         EpisodeParts(controller=controller, pd=pd, name=controller_name, seed=seed,
                                      sim_time_s=traj.duration, wall_s=wall, n_joints=robot.n))
+    m["path_deviation_max_m"] = path_deviation(log, traj)
+    if "orientation_error" in log:
+        oe = log["orientation_error"][:, 0]
+        m["orientation_rmse_rad"] = float(np.sqrt(np.mean(oe**2)))
+        m["orientation_max_rad"] = float(np.max(oe))
     params = {
         "robot": robot.name,
         "model_path": str(robot.path) if robot.path else None,
@@ -109,6 +133,8 @@ def run_reach(
         "reach": reach.to_dict(),
         "gains": gains.to_dict(),
         "posture": None if posture is None else posture.to_dict(),
+        "task": task,
+        "orientation": None if task != "pose" else orientation.to_dict(),
         "damping_on_host": bool(damping_on_host),
         "plant": plant.to_dict(),
         "goals_m": traj.goals,

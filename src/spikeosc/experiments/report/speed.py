@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from spikeosc.experiments import speed
+from spikeosc.experiments import speed as speed_experiments
 from spikeosc.experiments.io import write_json
 from spikeosc.experiments.report.common import REPO_ROOT, Run, cmp, fig, load_avg, shell_path, table
 
@@ -108,9 +108,9 @@ def run_bench(run: Run, out: Path) -> dict:
     """The bench sections of the report's configuration (`experiments.speed.run_sections`), one
     section's failure keeping the others' numbers; written to out/bench.json."""
     secs = run.cfg.bench_sections
-    res = speed.run_sections(secs, run.cfg.bench_quick, run.p.log,
-                             [m for m in brian2_arg(run).split(",") if m], out, keep_going=True,
-                             on_section=lambda i, n, s: run.p.step(f"bench: {s}", i, n))
+    res = speed_experiments.run_sections(secs, run.cfg.bench_quick, run.p.log,
+                                         [m for m in brian2_arg(run).split(",") if m], out, keep_going=True,
+                                         on_section=lambda i, n, s: run.p.step(f"bench: {s}", i, n))
     write_json(out / "bench.json", res)
     return res
 
