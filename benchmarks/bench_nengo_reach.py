@@ -19,7 +19,8 @@ import time
 import numpy as np
 
 from spikeosc.control.trajectory import ReachConfig
-from spikeosc.experiments.reach import analytical, run_reach
+from spikeosc.control.osc import AnalyticalController
+from spikeosc.experiments.reach import run_reach
 from spikeosc.experiments.sweep import median_ci
 from spikeosc.robots import RobotModel
 
@@ -54,7 +55,7 @@ def main() -> None:
         "runtime-matched": lambda s: NeuralController(comp, dt=1e-3, seed=s, filter_tau=0.01,
                                                       **matching_runtime_kwargs(1e-3)),
         "runtime-default": lambda s: NeuralController(comp, seed=s),
-        "analytical": lambda s: analytical(robot),
+        "analytical": lambda s: AnalyticalController(robot),
     }
     cfg = ReachConfig(n_reaches=args.reaches)
     per = {k: [] for k in makers}

@@ -422,7 +422,7 @@ def check(episode) -> None:
 
 def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.ndarray]:
     """The episode on the compiled backend; `run_loop`'s log (see `spikeosc.engine.run`)."""
-    from spikeosc.sim.loop import MAX_FAULT_RUN, DivergenceGuard, blind_reason
+    from spikeosc.sim.loop import MAX_FAULT_RUN, DivergenceGuard, blind_reason, finish_log
 
     check(episode)
     plant, pd, robot, cfg = episode.plant, episode.pd, episode.plant.robot, episode.plant.config
@@ -530,14 +530,5 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
             if why is None:  # a bound met exactly at rounding level: say what the compiled guard saw
                 why = "the compiled divergence guard stopped the run (state at a bound)"
         stop = (kept, why)
-    if stop is not None:
-        kept = stop[0]
-        for key in list(log):
-            log[key] = log[key][:kept]
-        steps = kept
-        log["stopped_at_s"] = np.array(kept * dt)
-        log["stop_reason"] = np.array(stop[1])
-    log["sensor_faults"] = st.faults
-    log["sensor_fault_readings"] = st.readings
-    log["controller_time_s"] = np.array(float(st.ctrl_time[0]))
+    finish_log(log, stop, dt, st.faults, st.readings, st.ctrl_time[0])
     return log

@@ -11,7 +11,7 @@ import numpy as np
 
 import spikeosc
 from spikeosc.control.nullspace import PostureTask
-from spikeosc.control.osc import (AnalyticalController, Gains, OrientationGains, PosePD,
+from spikeosc.control.osc import (Gains, OrientationGains, PosePD,
                                   TaskDamping, TaskPD, check_law)
 from spikeosc.control.trajectory import ReachConfig, ReachTrajectory, make_reach_trajectory
 from spikeosc.experiments import figures
@@ -143,10 +143,6 @@ def run_reach(
         **(extra_params or {}),
     }
     return ReachResult(log, traj, m, params)
-
-
-def analytical(robot: RobotModel) -> AnalyticalController:
-    return AnalyticalController(robot)
 
 
 def write_reach_outputs(result: ReachResult, out: Path, title: str) -> dict[str, list[str]]:

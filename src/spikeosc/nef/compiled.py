@@ -301,24 +301,8 @@ class CompiledController:
             shapes = {"lo": (d,), "hi": (d,), "function_ranges": (n_out, 2), "encoders": (N, d),
                       "decoders": (N, n_out), "mesh": (P, d), "rates": (P, N),
                       "decode_error": (n_out,)}
-            arrs = {}
-            for name, shape in shapes.items():
-                key = f"pool{i}.{name}"
-                if key not in data:
-                    raise bad(f"array {key} is missing")
-                a = data[key]
-                if a.dtype != np.float64 or a.shape != shape:
-                    raise bad(f"array {key} has {a.dtype} {a.shape}, expected float64 {shape}")
-                arrs[name] = a
-            params = {}
-            for name in pnames:
-                key = f"pool{i}.params.{name}"
-                if key not in data:
-                    raise bad(f"array {key} is missing")
-                a = data[key]
-                if a.dtype != np.float64 or a.shape != (N,):
-                    raise bad(f"array {key} has {a.dtype} {a.shape}, expected float64 ({N},)")
-                params[name] = a
+            arrs = _checked_arrays(data, f"pool{i}.", shapes, bad)
+            params = _checked_arrays(data, f"pool{i}.params.", {k: (N,) for k in pnames}, bad)
             try:
                 model = model_from_config(neuron, meta["neuron_config"])
             except (TypeError, ValueError) as exc:
@@ -345,6 +329,21 @@ class CompiledController:
                    adaptive=adaptive)
 
 
+def _checked_arrays(data: dict[str, np.ndarray], prefix: str, shapes: dict[str, tuple], bad) -> dict:
+    """{name: data[prefix + name]} for every name in `shapes`, each present, float64 and of its
+    shape, else bad(...) naming the array."""
+    out = {}
+    for name, shape in shapes.items():
+        key = f"{prefix}{name}"
+        if key not in data:
+            raise bad(f"array {key} is missing")
+        a = data[key]
+        if a.dtype != np.float64 or a.shape != shape:
+            raise bad(f"array {key} has {a.dtype} {a.shape}, expected float64 {shape}")
+        out[name] = a
+    return out
+
+
 def _adaptive_from(meta, data: dict[str, np.ndarray], outputs, bad) -> CompiledAdaptive:
     """The adaptive section from the header's metadata and the arrays, every part checked
     (`validate.check_adaptive` has already judged the content of what is present)."""
@@ -364,24 +363,8 @@ def _adaptive_from(meta, data: dict[str, np.ndarray], outputs, bad) -> CompiledA
         raise bad(f"adaptive section outputs {unknown} are not the controller's outputs")
     d = len(inputs)
     shapes = {"lo": (d,), "hi": (d,), "encoders": (N, d), "decoders": (N, len(outs))}
-    arrs = {}
-    for name, shape in shapes.items():
-        key = f"adaptive.{name}"
-        if key not in data:
-            raise bad(f"array {key} is missing")
-        a = data[key]
-        if a.dtype != np.float64 or a.shape != shape:
-            raise bad(f"array {key} has {a.dtype} {a.shape}, expected float64 {shape}")
-        arrs[name] = a
-    params = {}
-    for name in pnames:
-        key = f"adaptive.params.{name}"
-        if key not in data:
-            raise bad(f"array {key} is missing")
-        a = data[key]
-        if a.dtype != np.float64 or a.shape != (N,):
-            raise bad(f"array {key} has {a.dtype} {a.shape}, expected float64 ({N},)")
-        params[name] = a
+    arrs = _checked_arrays(data, "adaptive.", shapes, bad)
+    params = _checked_arrays(data, "adaptive.params.", {k: (N,) for k in pnames}, bad)
     try:
         model = model_from_config(neuron, meta.get("neuron_config"))
     except (TypeError, ValueError) as exc:

@@ -310,11 +310,14 @@ class AdaptiveTerm:
         self._k = 0
 
     def training_signal(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """u_pd = J(q)^T f* per robot, (B, n)."""
+        """u_pd = J(q)^T f* per robot, (B, n); J is the task's (3-D position, or 6-D pose when f*
+        has a moment too)."""
+        from spikeosc.control.osc import task_jacobian
+
         out = np.empty((q.shape[0], self.n))
-        m = f.shape[1]
+        task = "pose" if f.shape[1] == 6 else "position"
         for b in range(q.shape[0]):
-            out[b] = self.robot.jacobian(q[b])[:m].T @ f[b]
+            out[b] = task_jacobian(self.robot, q[b], task).T @ f[b]
         return out
 
     def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:

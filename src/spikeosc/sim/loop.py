@@ -163,18 +163,25 @@ def run_loop(
             break
         if on_progress is not None and (k + 1) % progress_every == 0:
             on_progress(k + 1, steps)
+    finish_log(log, stop, dt, faults, fault_readings, controller_time)
+    log["x"] = robot.fk(log["q"].reshape(-1, n)).reshape(len(log["t"]), B, 3)
+    return log
+
+
+def finish_log(log: dict, stop: tuple[int, str] | None, dt: float, faults, fault_readings,
+               controller_time: float) -> None:
+    """The end of a run's log, for either engine backend: on a stop (steps kept, reason) every
+    array is cut there and stopped_at_s / stop_reason are added; then the fault counters and the
+    controller's time."""
     if stop is not None:  # the log ends where the run was stopped
         kept = stop[0]
         for key in list(log):
             log[key] = log[key][:kept]
-        steps = kept
         log["stopped_at_s"] = np.array(kept * dt)
         log["stop_reason"] = np.array(stop[1])
     log["sensor_faults"] = faults
     log["sensor_fault_readings"] = fault_readings
-    log["controller_time_s"] = np.array(controller_time)
-    log["x"] = robot.fk(log["q"].reshape(-1, n)).reshape(steps, B, 3)
-    return log
+    log["controller_time_s"] = np.array(float(controller_time))
 
 
 def blind_reason(b: int, i: int, dt: float) -> str:
