@@ -60,10 +60,11 @@ def test_measured_tuning_is_vectorized_seeded_and_near_closed_form():
     U = pool_drive(m, E, S)
     A = measured_rates(m, p, U, seed=7)
     assert A.shape == (125, n)
-    np.testing.assert_array_equal(A, measured_rates(m, p, U, seed=7))  # same seed, same counts
+    np.testing.assert_array_equal(A, measured_rates(m, p, U, seed=7))  # same seed, same rates
     assert not np.array_equal(A, measured_rates(m, p, U, seed=8))
-    # rates are spike counts over the 80 ms window: multiples of 12.5 Hz
-    np.testing.assert_allclose(A * 0.08, np.round(A * 0.08), atol=1e-9)
+    # rates come from exact spike intervals, not counts: no 1 / window steps
+    on = A > 0
+    assert np.mean(np.abs(A[on] * 0.025 - np.round(A[on] * 0.025)) > 1e-3) > 0.9
     ana = m.rates(U, p)
     on = ana > 50
     assert np.median(np.abs(A[on] - ana[on]) / ana[on]) < 0.1

@@ -365,14 +365,16 @@ def bench_build(quick, log):
 
     rows = []
     for neuron in ("qif", "lif"):
-        walls = []
+        walls, tuning = [], []
         for _ in range(1 if quick else 3):
             t0 = time.perf_counter()
-            build_neurobot(neurons=256, neuron=neuron, seed=0)
+            c = build_neurobot(neurons=256, neuron=neuron, seed=0)
             walls.append(time.perf_counter() - t0)
+            # the measured rates, mesh and held-out points (nef/tuning.py), the bulk of a build
+            tuning.append(sum(p.info["time_tuning_s"] + p.info["time_test_s"] for p in c.pools))
         rows.append({"what": f"build_neurobot({neuron}, measured tuning)", "s": _med(walls),
-                     "s_min": min(walls)})
-        log(f"  build {neuron}: {_med(walls):.1f} s")
+                     "s_min": min(walls), "s_tuning": _med(tuning)})
+        log(f"  build {neuron}: {_med(walls):.1f} s (measuring rates {_med(tuning):.1f} s)")
     _, _, nb = _nengo_network()
     rows.append({"what": "nengo.Simulator build, equivalent LIF network", "s": nb, "s_min": nb})
     rows.append({"what": "Neurogrid hardware sampling (paper)", "s": 150.0, "s_min": 120.0})

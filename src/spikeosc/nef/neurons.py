@@ -14,7 +14,8 @@ steady-state `rates` and its dynamic `step`, and every simulator reads it). A mo
   rates          the steady state, `rates(u, params)` for drive u
   step           the dynamic step (numpy face; the kernels below are what it runs)
   step_constants the per-neuron constants of the runtime step at a fixed dt
-  measure        spike-count tuning: the same dynamics on independent copies held at each point
+  measure        measured tuning: the same dynamics on independent copies held at each point,
+                 rates from exact spike times (`spikeosc.nef.tuning` says how)
   NENGO_TYPE     its Nengo counterpart (`nengo_args`, `NENGO_STATE` name the arguments and state)
 
 and `KIND`, its branch number in the compiled kernels (`hold_drive`, `runtime_step`): the one
@@ -280,26 +281,50 @@ def _splitmix(z):
     return z
 
 
+@njit(cache=True, inline="always")
+def _interval_rate(n, t_first, t_last, t_before):
+    """Rate [Hz] of one measured copy (`spikeosc.nef.tuning`, step 3): n spikes in the window,
+    the first and last at t_first, t_last; t_before is the spike (or the reset at t = 0)
+    before the window's first spike."""
+    if n >= 2:
+        return (n - 1) / (t_last - t_first)
+    if n == 1:
+        return 1.0 / (t_first - t_before)
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _note_spike(i, ts, k, n_settle, cnt, t_first, t_last, t_prev):
+    """Book a spike of copy i at time ts [s] of step k (spike-time rate bookkeeping)."""
+    if k < n_settle:
+        t_prev[i] = ts
+        return
+    if cnt[i] == 0:
+        t_first[i] = ts
+    t_last[i] = ts
+    cnt[i] += 1
+
+
 @njit(cache=True, parallel=True, nogil=True)
 def _measure_lif(J, tau_rc, tau_ref, dt, n_settle, n_count, seed, out):
     M, N = J.shape
     for m in prange(M):
-        v = np.empty(N)
-        refr = np.zeros(N)
+        v = np.zeros(N)
+        refr = tau_ref.copy()  # the state just after a spike at t = 0
         spk = np.zeros(N)
-        cnt = np.zeros(N)
-        rs = np.empty(N, dtype=np.uint64)
-        base = np.uint64(seed) * np.uint64(0x100000001B3) + np.uint64(m) * np.uint64(N)
-        for i in range(N):
-            rs[i] = _splitmix(base + np.uint64(i))
-            v[i] = uniform_draw(rs, i)
+        cnt = np.zeros(N, dtype=np.int64)
+        t_first = np.zeros(N)
+        t_last = np.zeros(N)
+        t_prev = np.zeros(N)
         for k in range(n_settle + n_count):
             lif_step(v, refr, J[m], tau_rc, tau_ref, dt, spk)
-            if k >= n_settle:
-                for i in range(N):
-                    cnt[i] += spk[i]
+            for i in range(N):
+                if spk[i] > 0.0:
+                    # lif_step leaves refr = tau_ref - (time since the crossing), clipped at 0
+                    _note_spike(i, (k + 1) * dt - tau_ref[i] + refr[i], k, n_settle, cnt,
+                                t_first, t_last, t_prev)
         for i in range(N):
-            out[m, i] = cnt[i] / (n_count * dt)
+            out[m, i] = _interval_rate(cnt[i], t_first[i], t_last[i], t_prev[i])
 
 
 @dataclass(frozen=True)
@@ -392,7 +417,9 @@ class LIF(NeuronModel):
         return np.ascontiguousarray(np.vstack([tau_rc, tau_ref, decay]))
 
     def measure(self, U, params, dt, n_settle, n_count, mode, seed, out) -> None:
-        """Spike-count rates into out (P, N) at drives U (P, N); mode is unused (current feed)."""
+        """Measured rates into out (P, N) at drives U (P, N), from exact spike times (exact
+        intervals where tau_ref >= dt; with a shorter tau_ref the clipped refr puts a spike at
+        its step's end). mode and seed are unused: a current feed from reset is deterministic."""
         J = np.ascontiguousarray(self.current(U, params))
         _measure_lif(J, *self.kernel_params(params), float(dt), n_settle, n_count, seed, out)
 
@@ -628,7 +655,10 @@ def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_rese
         s_y = np.empty(N)
         s_D = np.empty(N)
         s_t = np.empty(N)
-        cnt = np.zeros(N)
+        cnt = np.zeros(N, dtype=np.int64)
+        t_first = np.zeros(N)
+        t_last = np.zeros(N)
+        t_prev = np.zeros(N)
         base = np.uint64(seed) * np.uint64(0x100000001B3) + np.uint64(m) * np.uint64(N)
         for i in range(N):
             rs[i] = _splitmix(base + np.uint64(i))
@@ -639,7 +669,9 @@ def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_rese
             gi[i] = w_i[i] * ri[i]
             pe[i] = uniform_draw(rs, i)
             pi[i] = uniform_draw(rs, i)
-            x[i] = x_reset[i] + (x_th[i] - x_reset[i]) * 0.1 * uniform_draw(rs, i)
+            # the state just after a spike at t = 0: reset voltage, a full refractory period
+            x[i] = x_reset[i]
+            refr[i] = tau_ref[i]
         for k in range(n_settle + n_count):
             if mode == POISSON:
                 for i in range(N):
@@ -658,11 +690,13 @@ def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_rese
                     ni[i] = f
             qif_block(x, ge, gi, refr, ne, ni, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
                       tau_ref, x_reset, x_th, dt, spk, s_y, s_D, s_t)
-            if k >= n_settle:
-                for i in range(N):
-                    cnt[i] += spk[i]
+            for i in range(N):
+                if spk[i] > 0.0:
+                    # qif_block leaves refr = tau_ref - (time since the crossing)
+                    _note_spike(i, (k + 1) * dt - tau_ref[i] + refr[i], k, n_settle, cnt,
+                                t_first, t_last, t_prev)
         for i in range(N):
-            out[m, i] = cnt[i] / (n_count * dt)
+            out[m, i] = _interval_rate(cnt[i], t_first[i], t_last[i], t_prev[i])
 
 
 @dataclass(frozen=True)
@@ -774,8 +808,8 @@ class NeurogridQIF(NeuronModel):
                                                tau_ref, x_reset, x_th]))
 
     def measure(self, U, params, dt, n_settle, n_count, mode, seed, out) -> None:
-        """Spike-count rates into out (P, N) at signed input rates U (P, N), through the encoder
-        FPGA in `mode` (deterministic or Poisson)."""
+        """Measured rates into out (P, N) at signed input rates U (P, N), from exact spike
+        times, through the encoder FPGA in `mode` (deterministic or Poisson)."""
         if dt > float(np.min(params["tau_ref"])):
             raise ValueError(f"tuning step {dt} s exceeds the shortest refractory period")
         _measure_qif(U, *self.kernel_params(params), float(dt), n_settle, n_count,

@@ -1,19 +1,34 @@
 """Tuning: the response matrix A (points x neurons) of a pool, measured or in closed form.
 
-`measured` does what the paper did on the chip: hold the pool's input at one point, let the
-neurons settle, count spikes over a window. Every (point, neuron) pair is an independent copy of
-the neuron, so all points and neurons of a pool run at once in one compiled, thread-parallel
-loop over points. The QIF copies are fed through the encoder-FPGA spike generator
-(`spikeosc.signal.encoding`) and the same per-neuron dynamics as the runtime kernel
-(`qif_block`), so the measured rates carry the input spike noise and the conductance
-fluctuations the runtime will see. The LIF takes its current directly, as in Nengo.
+`measured` does what the paper did on the chip: hold the pool's input at one point and measure
+each neuron's firing rate. Every (point, neuron) pair is an independent copy of the neuron, so
+all points and neurons of a pool run at once in one compiled, thread-parallel loop over points.
+The QIF copies are fed through the encoder-FPGA spike generator (`spikeosc.signal.encoding`) and
+the same per-neuron dynamics as the runtime kernel (`qif_block`), so the measured rates carry
+the input spike noise and the conductance fluctuations the runtime will see. The LIF takes its
+current directly, as in Nengo.
 
-Defaults: dt = 0.5 ms, settle 10 ms, count window 80 ms per point (rates in steps of 12.5 Hz).
-On the chip the points are sequential, so a 10^3 mesh at 0.09 s per point takes 1.5 min, in line
-with the paper's 2-3 min. Synaptic conductances start at their mean value for the point (what a
-preceding point of a slow sweep would leave behind), voltages and input phases at random, so
-10 ms (two synaptic time constants) settles them; longer windows (20 ms + 100 ms) change the
-Neurobot decode errors by < 0.1 % of range.
+How a rate is measured (the models' `measure`, kernels in `spikeosc.nef.neurons`):
+  1. Every copy starts in the state just after a spike at t = 0: reset voltage, a full
+     refractory period, synaptic conductances at their mean for the point (what a preceding
+     point of a slow sweep would leave behind), input phases at random.
+  2. It runs n_settle + n_count steps. The step times each threshold crossing exactly (it
+     leaves refr = tau_ref - the time since the crossing), so every spike time is known to
+     floating point, not to a step.
+  3. From the spikes in the count window (after the settle): n >= 2 spikes give
+     (n - 1) / (t_last - t_first); one spike gives 1 / (its time since the previous spike, or
+     since the reset at t = 0); none gives 0 (the neuron is below 1 / window).
+A spike count over a window T quantizes rates to 1 / T (12.5 Hz for 80 ms); the intervals have
+no such steps, which is what lets the window be short.
+
+Defaults: dt = 0.5 ms, no settle, 25 ms window: 50 steps per point (the former 10 ms settle +
+80 ms spike count took 180). Measured on Neurobot seed 0 (256 QIF per pool, 1000 mesh points;
+`python benchmarks/tuning_window.py`): with rates over 1 s as the truth, decoders fit on 25 ms
+rates decode the true rates at 300 held-out points with 1.16 % (pool 0) error vs 1.19 % for the
+former 80 ms count and 1.15 % for decoders fit on the truth itself; 20 ms gives 1.20 %, 15 ms
+1.32 %. The price: a neuron whose rate stays below 40 Hz over the whole mesh reads silent
+(1-2 of 256 per Neurobot pool; they get zero decoders). On the chip the points are sequential,
+so a 10^3 mesh at 25 ms per point would take 25 s; the paper took 2-3 min.
 """
 
 from __future__ import annotations
@@ -21,8 +36,8 @@ from __future__ import annotations
 import numpy as np
 
 DEFAULT_DT = 5e-4
-DEFAULT_SETTLE = 0.01
-DEFAULT_WINDOW = 0.08
+DEFAULT_SETTLE = 0.0
+DEFAULT_WINDOW = 0.025
 
 
 def pool_drive(model, encoders: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -39,17 +54,17 @@ def analytic_rates(model, params: dict[str, np.ndarray], U: np.ndarray) -> np.nd
 def measured_rates(model, params: dict[str, np.ndarray], U: np.ndarray, *, dt: float = DEFAULT_DT,
                    t_settle: float = DEFAULT_SETTLE, t_window: float = DEFAULT_WINDOW,
                    input_mode: str | int = "deterministic", seed: int = 0) -> np.ndarray:
-    """Spike-count rates [Hz] of every neuron at every point of drive U (P, N), simulated.
+    """Measured rates [Hz] of every neuron at every point of drive U (P, N), simulated.
 
-    Each point is held for t_settle + t_window and the spikes in the window are counted, so the
-    rates are multiples of 1 / t_window. `seed` fixes the initial voltages, input phases and, in
-    Poisson mode, the input spikes.
+    Each point is held for t_settle + t_window; the rates come from the exact spike times in
+    the window (see the module docstring). `seed` fixes the input phases and, in Poisson mode,
+    the input spikes (the LIF, fed a constant current from reset, needs none).
     """
     U = np.ascontiguousarray(np.atleast_2d(U), dtype=np.float64)
     n_settle = int(round(t_settle / dt))
     n_count = int(round(t_window / dt))
     if n_count < 1:
-        raise ValueError(f"count window {t_window!r} s is shorter than the step {dt!r} s")
+        raise ValueError(f"measuring window {t_window!r} s is shorter than the step {dt!r} s")
     out = np.empty_like(U)
     seed = int(seed) % (2**63)
     # the model's own step on independent copies, fed as the runtime feeds it (neurons.py)
