@@ -282,15 +282,16 @@ def _splitmix(z):
 
 
 @njit(cache=True, inline="always")
-def _interval_rate(n, t_first, t_last, t_before):
-    """Rate [Hz] of one measured copy (`spikeosc.nef.tuning`, step 3): n spikes in the window,
-    the first and last at t_first, t_last; t_before is the spike (or the reset at t = 0)
-    before the window's first spike."""
-    if n >= 2:
-        return (n - 1) / (t_last - t_first)
-    if n == 1:
-        return 1.0 / (t_first - t_before)
-    return 0.0
+def _interval_rate(n, t_first, t_last, t_before, t_end, t_window):
+    """Rate [Hz] of one measured copy (`spikeosc.nef.tuning`, step 3): n spikes in the window
+    (t_end - t_window, t_end], the first and last at t_first, t_last; t_before is the spike (or
+    the reset at t = 0) before the window's first spike."""
+    if n == 0:
+        return 0.0
+    isi = (t_last - t_first) / (n - 1) if n >= 2 else t_first - t_before
+    if t_end - t_last > isi:
+        return n / t_window
+    return 1.0 / isi
 
 
 @njit(cache=True, inline="always")
@@ -308,6 +309,7 @@ def _note_spike(i, ts, k, n_settle, cnt, t_first, t_last, t_prev):
 @njit(cache=True, parallel=True, nogil=True)
 def _measure_lif(J, tau_rc, tau_ref, dt, n_settle, n_count, seed, out):
     M, N = J.shape
+    t_end = (n_settle + n_count) * dt
     for m in prange(M):
         v = np.zeros(N)
         refr = tau_ref.copy()  # the state just after a spike at t = 0
@@ -324,7 +326,8 @@ def _measure_lif(J, tau_rc, tau_ref, dt, n_settle, n_count, seed, out):
                     _note_spike(i, (k + 1) * dt - tau_ref[i] + refr[i], k, n_settle, cnt,
                                 t_first, t_last, t_prev)
         for i in range(N):
-            out[m, i] = _interval_rate(cnt[i], t_first[i], t_last[i], t_prev[i])
+            out[m, i] = _interval_rate(cnt[i], t_first[i], t_last[i], t_prev[i], t_end,
+                                       n_count * dt)
 
 
 @dataclass(frozen=True)
@@ -638,6 +641,7 @@ def _qif_rates_flat(u, x0, w_e, w_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th, ou
 def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th,
                  dt, n_settle, n_count, mode, seed, out):
     M, N = U.shape
+    t_end = (n_settle + n_count) * dt
     ae, je, ai, ji, inv2tau = qif_constants(w_e, w_i, tau_e, tau_i, tau_m, dt)
     for m in prange(M):
         x = np.empty(N)
@@ -696,7 +700,8 @@ def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_rese
                     _note_spike(i, (k + 1) * dt - tau_ref[i] + refr[i], k, n_settle, cnt,
                                 t_first, t_last, t_prev)
         for i in range(N):
-            out[m, i] = _interval_rate(cnt[i], t_first[i], t_last[i], t_prev[i])
+            out[m, i] = _interval_rate(cnt[i], t_first[i], t_last[i], t_prev[i], t_end,
+                                       n_count * dt)
 
 
 @dataclass(frozen=True)

@@ -15,18 +15,25 @@ How a rate is measured (the models' `measure`, kernels in `spikeosc.nef.neurons`
   2. It runs n_settle + n_count steps. The step times each threshold crossing exactly (it
      leaves refr = tau_ref - the time since the crossing), so every spike time is known to
      floating point, not to a step.
-  3. From the spikes in the count window (after the settle): n >= 2 spikes give
-     (n - 1) / (t_last - t_first); one spike gives 1 / (its time since the previous spike, or
-     since the reset at t = 0); none gives 0 (the neuron is below 1 / window).
+  3. From the spikes in the window (after the settle): the mean interval is
+     (t_last - t_first) / (n - 1) for n >= 2 spikes, and for one spike its time since the
+     previous spike (or since the reset at t = 0); the rate is 1 / that interval. Where the
+     window's open end (no spike since t_last) is longer than that interval, the neuron has
+     slowed (it sits near threshold, or the spike was a transient), and the rate is the count
+     n / window instead. No spike gives 0 (the neuron is below 1 / window).
 A spike count over a window T quantizes rates to 1 / T (12.5 Hz for 80 ms); the intervals have
 no such steps, which is what lets the window be short.
 
 Defaults: dt = 0.5 ms, no settle, 25 ms window: 50 steps per point (the former 10 ms settle +
-80 ms spike count took 180). Measured on Neurobot seed 0 (256 QIF per pool, 1000 mesh points;
-`python benchmarks/tuning_window.py`): with rates over 1 s as the truth, decoders fit on 25 ms
-rates decode the true rates at 300 held-out points with 1.16 % (pool 0) error vs 1.19 % for the
-former 80 ms count and 1.15 % for decoders fit on the truth itself; 20 ms gives 1.20 %, 15 ms
-1.32 %. The price: a neuron whose rate stays below 40 Hz over the whole mesh reads silent
+80 ms spike count took 180). Measured on Neurobot seed 0, 256 QIF per pool, against rates over
+0.5 s as the truth (`python benchmarks/tuning_window.py --controller-file BEFORE.npz AFTER.npz
+--pools 0 1 2 3 4 --truth 0.5`): the decoders as built decode the true rates at 300 held-out
+points with 1.19 / 1.83 / 1.75 / 1.36 / 0.80 % error (pools 0-4, mean over outputs) against
+1.19 / 1.88 / 1.76 / 1.29 / 0.81 % for the 80 ms count (mean 1.386 vs 1.385 %; decoders fit on
+the truth itself: 1.15 / 1.82 / 1.71 / 1.28 / 0.78 %). Refit on 30 ms rates: 1.16 / 1.84 / 1.72 /
+1.32; on 20 ms: 1.25 / 1.88 / 1.83 / 1.41. The build's own held-out score measures the test points
+with 25 ms rates too, so their noise adds to it: 1.46 % vs 1.39 % before (mean of 10 outputs).
+The price: a neuron whose rate stays below 1 / 25 ms = 40 Hz over the whole mesh reads silent
 (1-2 of 256 per Neurobot pool; they get zero decoders). On the chip the points are sequential,
 so a 10^3 mesh at 25 ms per point would take 25 s; the paper took 2-3 min.
 """
