@@ -421,8 +421,9 @@ class LIF(NeuronModel):
 
     def measure(self, U, params, dt, n_settle, n_count, mode, seed, out) -> None:
         """Measured rates into out (P, N) at drives U (P, N), from exact spike times (exact
-        intervals where tau_ref >= dt; with a shorter tau_ref the clipped refr puts a spike at
-        its step's end). mode and seed are unused: a current feed from reset is deterministic."""
+        intervals where tau_ref >= dt; with a shorter one, lif_step clips refr at 0 and a spike
+        is timed to within a step). mode and seed are unused: a current feed from reset is
+        deterministic."""
         J = np.ascontiguousarray(self.current(U, params))
         _measure_lif(J, *self.kernel_params(params), float(dt), n_settle, n_count, seed, out)
 
