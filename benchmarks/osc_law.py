@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from spikeosc.control.osc import Tracking
 from spikeosc.experiments.io import to_json
 from spikeosc.experiments.neural import NeuralOptions, compile_for
 from spikeosc.experiments.osc_law import run_law_reach
@@ -38,13 +39,15 @@ from spikeosc.robots.model import RobotModel
 from spikeosc.robots.profile import robot_profile
 
 
-def compiled_for(robot, prof, opts, law, task, out: Path):
-    path = out / f"{robot.name}_{law}_{task}_{opts.neurons}.npz"
+def compiled_for(robot, prof, opts, law, task, out: Path, seed: int = 0):
+    """The network of this seed, built once and cached in --out as NAME_LAW_TASK_NEURONS_sSEED.npz
+    (the file `spikeosc build --robot NAME --law LAW --task TASK --seed SEED --out FILE` writes)."""
+    path = out / f"{robot.name}_{law}_{task}_{opts.neurons}_s{seed}.npz"
     if path.is_file():
         comp = CompiledController.load(path)
         return comp, comp.build_time_s
     t0 = time.perf_counter()
-    comp = compile_for(robot, opts, 0, profile=prof, law=law, task=task)
+    comp = compile_for(robot, opts, seed, profile=prof, law=law, task=task)
     comp.save(path)
     return comp, time.perf_counter() - t0
 
@@ -75,18 +78,18 @@ def run_row(robot, kind, seed, cfg, prof, law, task, opts, comp, plant) -> dict:
     return row
 
 
-def neurobot(seeds, reaches, plants, out: Path, neurons) -> dict:
+def neurobot(seeds, reaches, plants, out: Path, neurons, tracking: Tracking, reach_time: float) -> dict:
     robot = RobotModel.builtin("neurobot")
-    prof = robot_profile(robot)
+    prof = replace(robot_profile(robot), tracking=tracking)
     opts = NeuralOptions(neurons=neurons or prof.neurons, decode=prof.decode)
-    cfg = prof.reach_config(reaches)
+    cfg = prof.reach_config(reaches, reach_time=reach_time)
     res = {"runs": [], "build": {}}
     for law in ("jt", "inertia"):                                            # step 1
-        comp, build_s = compiled_for(robot, prof, opts, law, "position", out)
-        res["build"][law] = {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s}
-        for plant_name in plants:
-            plant = prof.plant if plant_name == "default" else plant_config(True, (), base=prof.plant)
-            for seed in seeds:
+        for seed in seeds:
+            comp, build_s = compiled_for(robot, prof, opts, law, "position", out, seed)
+            res["build"][law] = {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s}
+            for plant_name in plants:
+                plant = prof.plant if plant_name == "default" else plant_config(True, (), base=prof.plant)
                 for kind in ("analytical", "neural"):
                     row = run_row(robot, kind, seed, cfg, prof, law, "position", opts, comp, plant)
                     row["plant"] = plant_name
@@ -94,18 +97,18 @@ def neurobot(seeds, reaches, plants, out: Path, neurons) -> dict:
     return res
 
 
-def fr3_pose(seeds, reaches, out: Path, neurons) -> dict:
+def fr3_pose(seeds, reaches, out: Path, neurons, tracking: Tracking) -> dict:
     robot = RobotModel.builtin("fr3")
-    prof = robot_profile(robot)
+    prof = replace(robot_profile(robot), tracking=tracking)
     opts = NeuralOptions(neurons=neurons or prof.neurons, decode=prof.decode)
     cfg = prof.reach_config(reaches)
-    comp, build_s = compiled_for(robot, prof, opts, "jt", "pose", out)            # step 2
-    res = {"build": {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s},
-           "runs": []}
+    res = {"build": {}, "runs": []}
     for seed in seeds:
+        comp, build_s = compiled_for(robot, prof, opts, "jt", "pose", out, seed)  # step 2
+        res["build"] = {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s}
         for kind in ("analytical", "neural"):
             res["runs"].append(run_row(robot, kind, seed, cfg, prof, "jt", "pose", opts, comp, prof.plant))
-    res["null_space"] = null_space_demo(robot, prof, seeds[0])
+    res["null_space"] = null_space_demo(robot, prof, min(seeds))
     return res
 
 
@@ -180,7 +183,7 @@ def figures(nb, fr, out: Path) -> None:
         plt.close(fig)
     if fr:
         fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 7))
-        seed = fr["runs"][0]["seed"]
+        seed = min(r["seed"] for r in fr["runs"])
         for r in fr["runs"]:
             if r["seed"] != seed:
                 continue
@@ -213,14 +216,19 @@ def main() -> None:
     ap.add_argument("--fr3-reaches", type=int, default=None, help="default --reaches")
     ap.add_argument("--plants", default="default,ideal", help="default (the profile's) and/or ideal")
     ap.add_argument("--neurons", type=int, default=None, help="per pool; default the profile's")
+    ap.add_argument("--tracking", default="", help="host terms in f*: velocity-ff,integral "
+                    "(control.osc.Tracking); default none, the paper's f*")
+    ap.add_argument("--reach-time", type=float, default=3.0, help="Neurobot's reach time (s)")
     ap.add_argument("--out", type=Path, default=Path("out/osc_law"))
     a = ap.parse_args()
+    tracking = Tracking.parse(a.tracking)
     a.out.mkdir(parents=True, exist_ok=True)
     seeds = [int(s) for s in a.seeds.split(",")]
     parts = a.parts.split(",")
-    nb = neurobot(seeds, a.reaches, a.plants.split(","), a.out, a.neurons) if "neurobot" in parts else None
+    nb = (neurobot(seeds, a.reaches, a.plants.split(","), a.out, a.neurons, tracking, a.reach_time)
+          if "neurobot" in parts else None)
     fr = (fr3_pose([int(s) for s in (a.fr3_seeds or a.seeds).split(",")], a.fr3_reaches or a.reaches,
-                   a.out, a.neurons) if "fr3" in parts else None)
+                   a.out, a.neurons, tracking) if "fr3" in parts else None)
     doc = {"args": vars(a)}                                                      # step 3
     if nb:
         doc["neurobot"] = {"table": table_neurobot(nb), **nb}

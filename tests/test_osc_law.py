@@ -5,6 +5,7 @@ and the pose task against the analytical law, and the flags through the console 
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -12,8 +13,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from spikeosc.control.osc import (LAMBDA_DAMPING, AnalyticalController, PosePD, damped_inverse,
-                                  inertia_map, nominal_task_mass, orientation_error, task_inertia)
+from spikeosc.control.osc import (INTEGRAL_SHARE, LAMBDA_DAMPING, AnalyticalController, Gains,
+                                  PosePD, TaskPD, Tracking, damped_inverse, inertia_map,
+                                  nominal_task_mass, orientation_error, task_inertia)
 from spikeosc.experiments.neural import check_compiled_law
 from spikeosc.experiments.osc_law import run_law_reach
 from spikeosc.experiments.reach import plant_config
@@ -193,3 +195,60 @@ def test_cli_law_and_task_flags(tmp_path):
         assert r.returncode == 2 and msg in r.stderr, r.stderr
     r = spikeosc("build", "--law", "khatib", "--out", tmp_path / "x.npz")
     assert r.returncode == 2 and "unknown law" in r.stderr
+
+
+# ------------------------------------------------------------------ tracking terms (control.osc.Tracking)
+def test_tracking_parse_refuses_an_unknown_term_in_one_line():
+    assert Tracking.parse("velocity-ff,integral") == Tracking(velocity_ff=True, integral=True)
+    assert not Tracking.parse("").active and not Tracking.parse("none").active
+    with pytest.raises(ValueError, match="unknown tracking term") as e:
+        Tracking.parse("velocity-ff,friction")
+    assert "\n" not in str(e.value)
+
+
+def test_velocity_feedforward_removes_the_damping_on_a_target_followed_exactly():
+    """The arm on the ramp at the ramp's speed: the paper's f* = -kv v (the lag's cause), with
+    the feedforward 0; the ramp's velocity comes from the target's own samples."""
+    g = Gains()  # kp 60, kv 24 N s/m, clip 5.5 N
+    v, dt = np.array([0.05, -0.02, 0.0]), 0.001
+    plain, ff = TaskPD(g), TaskPD(g, tracking=Tracking(velocity_ff=True), dt=dt)
+    for k in range(3):
+        x = np.array([0.3, 0.0, 0.1]) + v * k * dt
+        f_plain, f_ff = plain(x, v, x), ff(x, v, x)
+    assert np.allclose(f_plain, [-1.2, 0.48, 0.0])  # -24 N s/m x v
+    assert np.allclose(f_ff, 0.0, atol=1e-9)
+
+
+def test_integral_grows_at_its_rate_and_stops_at_its_share_of_the_clip():
+    """A held error of 1 cm: ki = kp omega / INTEGRAL_RATIO with omega = 2 kp / kv = 5 rad/s,
+    60 x 5 / 5 = 60 N/(m s), so the integral adds 60 x 0.01 x 0.1 = 0.06 N in 0.1 s; it stops at
+    INTEGRAL_SHARE of the 5.5 N clip (anti-windup)."""
+    g = Gains()
+    pd = TaskPD(g, tracking=Tracking(integral=True), dt=0.001)
+    x, goal = np.zeros(3), np.array([0.01, 0.0, 0.0])
+    for _ in range(101):  # the first step integrates after its output
+        f = pd(x, np.zeros(3), goal)
+    assert np.isclose(f[0], 0.6 + 0.06, rtol=1e-6)
+    for _ in range(20000):
+        f = pd(x, np.zeros(3), goal)
+    assert np.isclose(f[0], 0.6 + INTEGRAL_SHARE * 5.5, rtol=1e-9)
+    assert pd.clip_fraction == 0.0
+
+
+def test_tracking_terms_take_the_fr3_pose_tasks_lag_and_friction_offset_out():
+    """Analytical, the profile's plant (joint friction 0.25-1.1 N m), one reach: the ramp's lag
+    and the hold offset that friction leaves are what the terms remove (benchmarks/osc_law.py
+    measures 3 seeds x 10 reaches)."""
+    robot = RobotModel.builtin("fr3")
+    prof = robot_profile(robot)
+    m = {}
+    for name, tr in (("plain", Tracking()), ("tracking", Tracking(True, True))):
+        r = run_law_reach(robot, "analytical", 0, prof.reach_config(1), replace(prof, tracking=tr),
+                          task="pose")
+        m[name] = r.metrics
+        assert r.params["tracking"] == tr.to_dict()
+    rmse = {k: np.linalg.norm(v["rmse_m"]) for k, v in m.items()}
+    hold = {k: np.linalg.norm(v["hold_offset_m"]) for k, v in m.items()}
+    assert rmse["tracking"] < 0.5 * rmse["plain"], rmse
+    assert hold["tracking"] < 0.5 * hold["plain"], hold
+    assert m["tracking"]["orientation_rmse_rad"] < m["plain"]["orientation_rmse_rad"]

@@ -94,6 +94,9 @@ def reach(
                             "Lambda = (J M^-1 J^T)^-1: decoupled, straight task dynamics)"),
     task: str = typer.Option("position", help="task: position, or pose (also hold the start orientation; "
                              "f* of 6, arms with >= 6 joints)"),
+    tracking: str = typer.Option(None, help="host terms added to f*, a comma list: velocity-ff (damp the "
+                                 "velocity error; no ramp lag), integral (with anti-windup; takes out friction "
+                                 "offsets); default none (the paper's f*), see control.osc.Tracking"),
     json: bool = typer.Option(False, "--json", help="print the metrics JSON to stdout instead of the table"),
 ) -> None:
     """Reach to random goals in task space and measure tracking against the desired path."""
@@ -116,6 +119,13 @@ def reach(
         raise UserError(str(exc)) from None
     prof = profile_for(rm, home=home, domain_deg=domain_deg, kp=kp, kv=kv, force_limit=force_limit,
                        max_dim=max_dim, control_period=control_period)
+    if tracking is not None:
+        from spikeosc.control.osc import Tracking
+
+        try:
+            prof = replace(prof, tracking=Tracking.parse(tracking))
+        except ValueError as exc:
+            raise UserError(f"--tracking: {exc}") from None
     if controller_file is not None:  # before any work: a file for another robot is refused
         from spikeosc.experiments.neural import check_compiled_law, controller_file_for
         from spikeosc.nef.compiled import CompiledFileError

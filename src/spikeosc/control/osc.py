@@ -86,17 +86,124 @@ def task_force(x, J, dq, x_des, v_des, kp, kv, force_limit, xdot, f):
     return pd_force(x, xdot, x_des, v_des, kp, kv, force_limit, f)
 
 
+# The integral's rate relative to the PD's bandwidth (`Tracking`): ki = kp omega / INTEGRAL_RATIO
+# with omega = 2 kp / kv (the bandwidth of the direction the gains damp critically, the profile's
+# rule), an integral time of INTEGRAL_RATIO / omega (0.5 s at the FR3's 10 rad/s). The PID on a
+# mass m with kp = m omega^2, kv = 2 m omega has s^3 + 2 omega s^2 + omega^2 s + ki / m, stable
+# (Routh) for ki < 2 kp omega: 5 keeps a factor of 10 below that for the critically damped
+# direction, and lighter directions (kv / m larger) have more margin; fast enough to take a
+# friction offset out within a 3 s hold (~1 s), slow enough not to chase the ramp.
+INTEGRAL_RATIO = 5.0
+# Largest share of the force (moment) clip the integral may hold (anti-windup): the FR3's
+# Coulomb friction of 1.1 N m per joint needs a few N at the hand against a 6-cm clip of
+# kp 0.06 = 3.3 x that; a half leaves the PD the other half to act on new errors.
+INTEGRAL_SHARE = 0.5
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """What the host adds to the PD's f* to track a moving target (`TrackingTerms` computes it;
+    off by default, the paper's f* = kp (x_des - x) - kv xdot).
+
+    velocity_ff: + kv xdot_des (xdot_des from the target's consecutive samples, `TrackingTerms`):
+      the damping acts on the velocity error, so a ramp is followed without the PD's steady lag
+      kv / kp v (0.2 s times the reach speed at 10 rad/s). With the damping on the host
+      (TaskDamping) the feedforward still enters f*, with the host's kv.
+    integral: + ki int(x_des - x) dt (and ko / kp times the same for the orientation error of the
+      pose task), ki = kp omega / INTEGRAL_RATIO, omega = 2 kp / kv (INTEGRAL_RATIO says why),
+      with anti-windup: each component's integral is held to INTEGRAL_SHARE of its clip and
+      stops growing while the output is clipped in the error's direction. It takes out the
+      static offsets that joint friction (and a network's static torque error) leave in the
+      holds. It needs no friction model, so it serves any arm."""
+
+    velocity_ff: bool = False
+    integral: bool = False
+
+    @property
+    def active(self) -> bool:
+        return self.velocity_ff or self.integral
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def parse(spec: str) -> "Tracking":
+        """From a comma list of "velocity-ff", "integral" ("" or "none": off); one-line ValueError."""
+        names = [s for s in (spec or "").split(",") if s and s != "none"]
+        bad = [s for s in names if s not in ("velocity-ff", "integral")]
+        if bad:
+            raise ValueError(f"unknown tracking term(s) {bad}; expected velocity-ff and/or integral")
+        return Tracking(velocity_ff="velocity-ff" in names, integral="integral" in names)
+
+
+class TrackingTerms:
+    """The `Tracking` terms of one episode's PD (state: the last target sample, the integrals).
+
+    Steps of `finish` (called by the PD with its unclipped f* and the error, per control step):
+      1. xdot_des = (x_des_k - x_des_(k-1)) / dt from the target's own samples (the reach's
+         linear ramps give their exact velocity; a ramp's first step sees it one step late);
+         f += kv_ff xdot_des on the position rows;
+      2. f += ki z (z the integral of the error so far);
+      3. clip to +-limit; the clipped axes as a bit mask;
+      4. z += err dt on the components not clipped in the direction of their error, then
+         |ki z| held to INTEGRAL_SHARE limit."""
+
+    def __init__(self, tracking: Tracking, kp, kv_ff, limit, dt: float):
+        kp, kv_ff = np.asarray(kp, dtype=float), np.asarray(kv_ff, dtype=float)
+        self.limit = np.asarray(limit, dtype=float)
+        self.tracking = tracking
+        self.dt = float(dt)
+        if not self.dt > 0:
+            raise ValueError(f"the tracking terms need a positive control period, got {dt!r}")
+        self.kv_ff = kv_ff if tracking.velocity_ff else np.zeros_like(kv_ff)
+        # omega = 2 kp / kv of the position rows (one bandwidth for the whole task)
+        kv_pos = float(np.max(kv_ff[:3]))
+        if tracking.integral and not kv_pos > 0:
+            raise ValueError("the integral term's rate comes from the bandwidth 2 kp / kv; kv is 0")
+        omega = 2.0 * float(np.max(kp[:3])) / kv_pos if kv_pos > 0 else 0.0
+        self.ki = kp * omega / INTEGRAL_RATIO if tracking.integral else np.zeros_like(kp)
+        self.x_prev = None
+        self.z = None
+
+    def finish(self, f: np.ndarray, x_des: np.ndarray, err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(f clipped, clip masks (B,) int) for unclipped f (B, m), x_des (B, 3), err (B, m)."""
+        x_des = np.asarray(x_des, dtype=float)
+        if self.z is None:
+            self.z = np.zeros_like(f)
+        v = np.zeros_like(x_des) if self.x_prev is None else (x_des - self.x_prev) / self.dt
+        self.x_prev = x_des.copy()
+        f = f.copy()
+        f[:, :3] += self.kv_ff[:3] * v                                            # step 1
+        f += self.ki * self.z                                                     # step 2
+        over = np.abs(f) > self.limit                                             # step 3
+        out = np.clip(f, -self.limit, self.limit)
+        masks = (over * (1 << np.arange(f.shape[1]))).sum(axis=1)
+        if self.tracking.integral:                                                # step 4
+            wind = over & (np.sign(f) == np.sign(err))
+            self.z = np.where(wind, self.z, self.z + err * self.dt)
+            cap = INTEGRAL_SHARE * self.limit / np.where(self.ki > 0, self.ki, np.inf)
+            self.z = np.clip(self.z, -cap, cap)
+        return out, masks
+
+
 class TaskPD:
     """f* = kp (x_des - x) - kv xdot, clipped to |f_i| <= force_limit (`pd_force`); clips are
-    counted."""
+    counted. With `tracking` (and the control period `dt`) the `Tracking` terms are added before
+    the clip; `kv_ff` is the damping the feedforward uses (default gains.kv; the host's kv when
+    the damping is computed on the host and gains.kv is 0 here)."""
 
-    def __init__(self, gains: Gains):
+    def __init__(self, gains: Gains, tracking: Tracking | None = None, dt: float | None = None,
+                 kv_ff=None):
         self.gains = gains
         self.kp = np.asarray(gains.kp, dtype=float)
         self.kv = np.asarray(gains.kv, dtype=float)
         self.steps = 0
         self.clipped_steps = 0
         self.clipped_components = np.zeros(3, dtype=np.int64)
+        self.tracking = tracking if (tracking is not None and tracking.active) else None
+        self.terms = None if self.tracking is None else TrackingTerms(
+            self.tracking, self.kp, self.kv if kv_ff is None else kv_ff,
+            [gains.force_limit] * 3, dt if dt is not None else 0.0)
 
     def __call__(self, x: np.ndarray, xdot: np.ndarray, x_des: np.ndarray,
                  v_des: np.ndarray | None = None) -> np.ndarray:
@@ -110,10 +217,16 @@ class TaskPD:
             np.broadcast_to(np.asarray(v_des, dtype=float), x2.shape))
         x2 = np.ascontiguousarray(x2)
         f = np.empty_like(x2)
-        lim = float(self.gains.force_limit)
+        lim = float(self.gains.force_limit) if self.terms is None else np.inf
         for b in range(x2.shape[0]):
             self.count(pd_force(x2[b], xd2[b], des[b], vd[b], self.kp, self.kv, lim, f[b]))
+        if self.terms is not None:  # the clip comes after the tracking terms
+            self.steps -= x2.shape[0]
+            f, masks = self.terms.finish(f, des, des - x2)
+            for m in masks:
+                self.count(int(m))
         return f[0] if single else f
+
 
     def count(self, mask: int) -> None:
         """Count one robot's control step with clipped-axes bit mask `mask` (`pd_force`)."""
@@ -200,7 +313,8 @@ class PosePD:
     dim = 6
 
     def __init__(self, robot: RobotModel, gains: Gains, orientation: OrientationGains,
-                 R_des: np.ndarray):
+                 R_des: np.ndarray, tracking: Tracking | None = None, dt: float | None = None,
+                 kv_ff=None):
         self.robot = robot
         self.gains = gains
         self.orientation = orientation
@@ -212,26 +326,40 @@ class PosePD:
         self.clipped_steps = 0
         self.clipped_components = np.zeros(6, dtype=np.int64)
         self.last_orientation_error = np.zeros(1)
+        # `Tracking` terms (TaskPD's docstring): kv_ff the position and rotation damping the
+        # feedforward uses; the orientation target is fixed, so only the position rows get one.
+        self.tracking = tracking if (tracking is not None and tracking.active) else None
+        kv6 = (tuple(gains.kv) + (orientation.kw,) * 3) if kv_ff is None else tuple(kv_ff)
+        self.terms = None if self.tracking is None else TrackingTerms(
+            self.tracking, np.r_[self.kp, [orientation.ko] * 3], kv6, self.limit,
+            dt if dt is not None else 0.0)
 
     def command(self, q: np.ndarray, qdot: np.ndarray, x_des: np.ndarray) -> np.ndarray:
         q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
         x_des = np.broadcast_to(np.asarray(x_des, dtype=float), (q.shape[0], 3))
         f = np.empty((q.shape[0], 6))
         err = np.empty(q.shape[0])
+        e6 = np.empty((q.shape[0], 6))
         o = self.orientation
         for b in range(q.shape[0]):
             x, R, J6 = self.robot.pose_terms(q[b])
             v = J6 @ qdot[b]
             e = orientation_error(self.R_des, R)
             err[b] = float(np.linalg.norm(e))
+            e6[b, :3], e6[b, 3:] = x_des[b] - x, e
             f[b, :3] = self.kp * (x_des[b] - x) - self.kv * v[:3]
             f[b, 3:] = o.ko * e - o.kw * v[3:]
-        over = np.abs(f) > self.limit
+        if self.terms is None:
+            over = np.abs(f) > self.limit
+            out = np.clip(f, -self.limit, self.limit)
+        else:
+            out, masks = self.terms.finish(f, x_des, e6)
+            over = (masks[:, None] >> np.arange(6)) & 1 > 0
         self.steps += q.shape[0]
         self.clipped_steps += int(np.count_nonzero(over.any(axis=-1)))
         self.clipped_components += over.sum(axis=0)
         self.last_orientation_error = err
-        return np.clip(f, -self.limit, self.limit)
+        return out
 
     @property
     def clip_fraction(self) -> float:

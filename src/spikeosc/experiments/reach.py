@@ -12,7 +12,7 @@ import numpy as np
 import spikeosc
 from spikeosc.control.nullspace import PostureTask
 from spikeosc.control.osc import (Gains, OrientationGains, PosePD,
-                                  TaskDamping, TaskPD, check_law)
+                                  TaskDamping, TaskPD, Tracking, check_law)
 from spikeosc.control.trajectory import ReachConfig, ReachTrajectory, make_reach_trajectory
 from spikeosc.experiments import figures
 from spikeosc.experiments.io import write_json, write_npz
@@ -74,6 +74,7 @@ def run_reach(
     host=(),
     task: str = "position",
     orientation: OrientationGains | None = None,
+    tracking: Tracking | None = None,
 ) -> ReachResult:
     """Run the reaching task. Goals come from `np.random.default_rng(seed)`; the run is deterministic.
 
@@ -87,10 +88,20 @@ def run_reach(
     task "pose": the end effector also holds the orientation it has at the start pose (the
     nominal posture) through every reach (control.osc.PosePD, a 6-D f*); the controller must
     take (q, f*) with f* of 6 (force, moment), and the posture task acts in the pose task's null
-    space. The log gains `orientation_error` (rad) and the metrics its RMSE."""
+    space. The log gains `orientation_error` (rad) and the metrics its RMSE.
+
+    `tracking` (control.osc.Tracking; default the profile's, else off) adds the host's velocity
+    feedforward and/or integral to f*, for the analytical and the neural controller alike; the
+    compiled PD has neither, so such an episode runs on the Python backend."""
     if profile is not None:
         gains, posture, damping_on_host = profile.gains, profile.posture, profile.damping_on_host
         orientation = profile.orientation if orientation is None else orientation
+        tracking = profile.tracking if tracking is None else tracking
+    tracking = Tracking() if tracking is None else tracking
+    if tracking.active and backend == "compiled":
+        raise ValueError("the compiled backend's PD has no tracking terms; use backend auto or python")
+    if tracking.active:
+        backend = "python"
     check_law("jt", task, robot.n)
     if task == "pose" and orientation is None:
         raise ValueError("the pose task needs orientation gains (the robot profile's)")
@@ -106,11 +117,13 @@ def run_reach(
             terms.append(TaskDamping(robot, tuple(gains.kv) + (orientation.kw,) * 3))
         pd = PosePD(robot, replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains,
                     replace(orientation, kw=0.0) if damping_on_host else orientation,
-                    R_des=robot.pose_terms(q_start)[1])
+                    R_des=robot.pose_terms(q_start)[1], tracking=tracking,
+                    dt=plant.control_period, kv_ff=tuple(gains.kv) + (orientation.kw,) * 3)
     else:
         if damping_on_host:
             terms.append(TaskDamping(robot, gains.kv))
-        pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains)
+        pd = TaskPD(replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains,
+                    tracking=tracking, dt=plant.control_period, kv_ff=gains.kv)
     terms.extend(host)
     t0 = time.perf_counter()
     ep = engine.Episode(p, controller, pd, traj.duration, q_start, target=traj, host=terms,
@@ -136,6 +149,7 @@ def run_reach(
         "task": task,
         "orientation": None if task != "pose" else orientation.to_dict(),
         "damping_on_host": bool(damping_on_host),
+        "tracking": tracking.to_dict(),
         "plant": plant.to_dict(),
         "goals_m": traj.goals,
         "start_m": traj.start,

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from spikeosc.control.nullspace import PostureGains
-from spikeosc.control.osc import Gains, OrientationGains, task_inertia
+from spikeosc.control.osc import Gains, OrientationGains, Tracking, task_inertia
 from spikeosc.control.trajectory import ReachConfig
 from spikeosc.robots.model import ModelError, RobotModel
 from spikeosc.sim.plant import PlantConfig
@@ -106,6 +106,9 @@ class RobotProfile:
     # How a law too wide for one layer is layered (spikeosc.factor.layered.PATTERNS): the force
     # in the last layer only, or rotated into the link frames (recursive Newton-Euler).
     layering: str = "force-last"
+    # The host's velocity feedforward and integral in f* (control.osc.Tracking): off, the
+    # paper's f* = kp (x_des - x) - kv xdot, unless the profile file or the command line says so.
+    tracking: Tracking = Tracking()
     source: str = "derived from the model"
 
     @property
