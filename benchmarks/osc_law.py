@@ -3,10 +3,16 @@ pose task, analytical and neural, same goals for both controllers.
 
     python benchmarks/osc_law.py --seeds 0,1,2 --reaches 10 --out out/osc_law
     python benchmarks/osc_law.py --parts neurobot --plants default,ideal --seeds 0 --reaches 4
+    python benchmarks/osc_law.py --parts fr3 --seeds 0 --reaches 5 --tracking velocity-ff,integral --out D0
+    python benchmarks/osc_law.py --combine D0/osc_law.json,D1/osc_law.json,D2/osc_law.json
+
+`--tracking` adds the host's velocity feedforward and/or integral to f* for both controllers
+(control.osc.Tracking); `--combine` prints the FR3 table over runs made one seed each, side by
+side. Networks are built once per seed and cached in --out (`compiled_for`).
 
 Steps:
-  1. Neurobot, per law (jt, inertia): the network is built once (seed 0, the profile's neurons,
-     cached in --out); per seed and plant (--plants: the profile's plant, and/or the ideal plant
+  1. Neurobot, per law (jt, inertia) and seed: the network is built once (the profile's
+     neurons, cached in --out); per plant (--plants: the profile's plant, and/or the ideal plant
      without friction, damping, motor curve and quantization), the analytical and the neural
      controller reach to the same goals at the same gains (control.osc.nominal_task_mass says
      why they are equal); per reach the largest distance from the straight segment.
@@ -23,6 +29,7 @@ Steps:
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -78,7 +85,8 @@ def run_row(robot, kind, seed, cfg, prof, law, task, opts, comp, plant) -> dict:
     return row
 
 
-def neurobot(seeds, reaches, plants, out: Path, neurons, tracking: Tracking, reach_time: float) -> dict:
+def neurobot(seeds, reaches, plants, out: Path, neurons, tracking: Tracking, reach_time: float,
+             kinds=("analytical", "neural")) -> dict:
     robot = RobotModel.builtin("neurobot")
     prof = replace(robot_profile(robot), tracking=tracking)
     opts = NeuralOptions(neurons=neurons or prof.neurons, decode=prof.decode)
@@ -86,11 +94,13 @@ def neurobot(seeds, reaches, plants, out: Path, neurons, tracking: Tracking, rea
     res = {"runs": [], "build": {}}
     for law in ("jt", "inertia"):                                            # step 1
         for seed in seeds:
-            comp, build_s = compiled_for(robot, prof, opts, law, "position", out, seed)
-            res["build"][law] = {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s}
+            comp = None
+            if "neural" in kinds:
+                comp, build_s = compiled_for(robot, prof, opts, law, "position", out, seed)
+                res["build"][law] = {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s}
             for plant_name in plants:
                 plant = prof.plant if plant_name == "default" else plant_config(True, (), base=prof.plant)
-                for kind in ("analytical", "neural"):
+                for kind in kinds:
                     row = run_row(robot, kind, seed, cfg, prof, law, "position", opts, comp, plant)
                     row["plant"] = plant_name
                     res["runs"].append(row)
@@ -102,7 +112,7 @@ def fr3_pose(seeds, reaches, out: Path, neurons, tracking: Tracking) -> dict:
     prof = replace(robot_profile(robot), tracking=tracking)
     opts = NeuralOptions(neurons=neurons or prof.neurons, decode=prof.decode)
     cfg = prof.reach_config(reaches)
-    res = {"build": {}, "runs": []}
+    res = {"build": {}, "runs": [], "tracking": tracking.to_dict()}
     for seed in seeds:
         comp, build_s = compiled_for(robot, prof, opts, "jt", "pose", out, seed)  # step 2
         res["build"] = {"pools": len(comp.pools), "neurons": int(comp.n_neurons), "build_s": build_s}
@@ -140,15 +150,16 @@ def null_space_demo(robot, prof, seed: int, swivel: float = 0.3) -> dict:
 
 def table_neurobot(res) -> list[dict]:
     rows = []
+    kinds = [k for k in ("analytical", "neural") if any(r["controller"] == k for r in res["runs"])]
     for plant in sorted({r["plant"] for r in res["runs"]}):
-        for kind in ("analytical", "neural"):
+        for kind in kinds:
             dev = {law: np.concatenate([r["path_deviation_max_m"] for r in res["runs"]
                                         if (r["plant"], r["controller"], r["law"]) == (plant, kind, law)])
                    for law in ("jt", "inertia")}
             rows.append({"plant": plant, "controller": kind, "reaches": len(dev["jt"]),
                          "dev_median_mm": {k: float(np.median(v) * 1e3) for k, v in dev.items()},
                          "dev_ratio_jt_over_inertia": float(np.median(dev["jt"]) / np.median(dev["inertia"]))})
-        for law in ("jt", "inertia"):
+        for law in ("jt", "inertia") if len(kinds) == 2 else ():
             an = {r["seed"]: r["rmse_norm_m"] for r in res["runs"]
                   if (r["plant"], r["controller"], r["law"]) == (plant, "analytical", law)}
             ne = {r["seed"]: r["rmse_norm_m"] for r in res["runs"]
@@ -158,6 +169,37 @@ def table_neurobot(res) -> list[dict]:
     return rows
 
 
+def deviation_figure(nbs, out: Path) -> None:
+    """deviation.png: per-reach maximum deviation, jt (red) against inertia (blue), one panel per
+    (run condition, plant, controller) of the Neurobot runs `nbs` [(condition, results)]."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [(cond, nb, plant, kind) for cond, nb in nbs
+              for plant, kind in sorted({(r["plant"], r["controller"]) for r in nb["runs"]})]
+    cols = min(4, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.3 * rows), squeeze=False)
+    for ax in axes.flat[len(panels):]:
+        ax.set_visible(False)
+    for ax, (cond, nb, plant, kind) in zip(axes.flat, panels):
+        for law, c in (("jt", "tab:red"), ("inertia", "tab:blue")):
+            d = np.concatenate([r["path_deviation_max_m"] for r in nb["runs"]
+                                if (r["plant"], r["controller"], r["law"]) == (plant, kind, law)])
+            ax.plot(np.arange(len(d)), np.asarray(d) * 1e3, "o", color=c, label=law, ms=3)
+            ax.axhline(np.median(d) * 1e3, color=c, lw=1)
+        ax.set_title(f"Neurobot {kind}, {plant} plant" + (f"\n{cond}" if cond else ""), fontsize=8)
+        ax.set_xlabel("reach (seeds in turn)", fontsize=8)
+        ax.set_ylabel("max deviation from the line (mm)", fontsize=8)
+        ax.set_ylim(bottom=0)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "deviation.png", dpi=120)
+    plt.close(fig)
+
+
 def figures(nb, fr, out: Path) -> None:
     import matplotlib
 
@@ -165,22 +207,7 @@ def figures(nb, fr, out: Path) -> None:
     import matplotlib.pyplot as plt
 
     if nb:
-        groups = sorted({(r["plant"], r["controller"]) for r in nb["runs"]})
-        fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3.2), squeeze=False)
-        for ax, (plant, kind) in zip(axes[0], groups):
-            for law, c in (("jt", "tab:red"), ("inertia", "tab:blue")):
-                d = np.concatenate([r["path_deviation_max_m"] for r in nb["runs"]
-                                    if (r["plant"], r["controller"], r["law"]) == (plant, kind, law)])
-                ax.plot(np.arange(len(d)), d * 1e3, "o", color=c, label=law, ms=4)
-                ax.axhline(np.median(d) * 1e3, color=c, lw=1)
-            ax.set_title(f"Neurobot {kind}, {plant} plant", fontsize=9)
-            ax.set_xlabel("reach (seeds in turn)")
-            ax.set_ylabel("max deviation from the line (mm)")
-            ax.set_ylim(bottom=0)
-            ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / "deviation.png", dpi=120)
-        plt.close(fig)
+        deviation_figure([("", nb)], out)
     if fr:
         fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(8, 7))
         seed = min(r["seed"] for r in fr["runs"])
@@ -192,7 +219,9 @@ def figures(nb, fr, out: Path) -> None:
         a1.set_ylabel("|x_des - x| (cm)")
         a2.set_ylabel("orientation error (rad)")
         a2.set_xlabel("t (s)")
-        a1.set_title(f"FR3 pose task (J^T law), seed {seed}: position and orientation error")
+        on = [k for k, v in fr.get("tracking", {}).items() if v]
+        a1.set_title(f"FR3 pose task (J^T law), seed {seed}, tracking {'+'.join(on) or 'none'}: "
+                     "position and orientation error", fontsize=9)
         a1.legend(fontsize=8)
         ns = fr["null_space"]
         for k in ("with posture", "without posture"):
@@ -207,8 +236,47 @@ def figures(nb, fr, out: Path) -> None:
         plt.close(fig)
 
 
+def condition(doc: dict) -> str:
+    """A run's reach time and tracking terms, from its arguments (older runs: 3 s, none)."""
+    a = doc.get("args", {})
+    return f"{a.get('reach_time', 3.0):g} s reaches, tracking {a.get('tracking') or 'none'}"
+
+
+def combine(paths: list[Path], out: Path) -> None:
+    """Tables over runs written by separate invocations: the FR3 pose table over runs made one
+    seed each side by side (per seed analytical / neural, the medians over seeds and the
+    ratios), and each Neurobot run's deviation table with its condition; deviation.png then
+    holds every Neurobot run's panels."""
+    docs = [json.loads(Path(p).read_text()) for p in paths]
+    runs = [r for d in docs for r in d.get("fr3_pose", {}).get("runs", [])]
+    if runs:
+        seeds = sorted({r["seed"] for r in runs})
+        get = {(r["seed"], r["controller"]): r for r in runs}
+        print("FR3 pose task (J^T law), seeds", seeds, "-", condition(next(d for d in docs if "fr3_pose" in d)))
+        for key, unit, scale in (("rmse_norm_m", "cm", 100.0), ("orientation_rmse_rad", "rad", 1.0)):
+            an = [get[s, "analytical"][key] * scale for s in seeds]
+            ne = [get[s, "neural"][key] * scale for s in seeds]
+            print(f"  {key}: per seed analytical / neural " +
+                  ", ".join(f"{a:.4g} / {n:.4g}" for a, n in zip(an, ne)) +
+                  f"; medians {np.median(an):.4g} / {np.median(ne):.4g} {unit}; ratio per seed " +
+                  ", ".join(f"{n / a:.2f}" for a, n in zip(an, ne)) + f", of medians {np.median(ne) / np.median(an):.2f}")
+    nbs = [(condition(d), d["neurobot"]) for d in docs if "neurobot" in d]
+    for cond, nb in nbs:
+        print(f"Neurobot, {cond}: median per-reach max deviation (mm)")
+        for row in table_neurobot(nb):
+            if "controller" in row:
+                dm = row["dev_median_mm"]
+                print(f"  {row['plant']:8} {row['controller']:10} jt {dm['jt']:6.2f}  inertia {dm['inertia']:6.2f}"
+                      f"  jt/inertia {row['dev_ratio_jt_over_inertia']:5.2f}  ({row['reaches']} reaches)")
+    if nbs:
+        deviation_figure(nbs, out)
+        print(f"wrote {out}/deviation.png")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--combine", default=None, help="comma list of osc_law.json files: print their "
+                    "tables (the FR3's over seeds), draw deviation.png of every Neurobot run into --out, stop")
     ap.add_argument("--parts", default="neurobot,fr3")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--reaches", type=int, default=10)
@@ -219,13 +287,19 @@ def main() -> None:
     ap.add_argument("--tracking", default="", help="host terms in f*: velocity-ff,integral "
                     "(control.osc.Tracking); default none, the paper's f*")
     ap.add_argument("--reach-time", type=float, default=3.0, help="Neurobot's reach time (s)")
+    ap.add_argument("--controllers", default="analytical,neural", help="Neurobot's controllers")
     ap.add_argument("--out", type=Path, default=Path("out/osc_law"))
     a = ap.parse_args()
+    if a.combine:
+        a.out.mkdir(parents=True, exist_ok=True)
+        combine([Path(p) for p in a.combine.split(",")], a.out)
+        return
     tracking = Tracking.parse(a.tracking)
     a.out.mkdir(parents=True, exist_ok=True)
     seeds = [int(s) for s in a.seeds.split(",")]
     parts = a.parts.split(",")
-    nb = (neurobot(seeds, a.reaches, a.plants.split(","), a.out, a.neurons, tracking, a.reach_time)
+    nb = (neurobot(seeds, a.reaches, a.plants.split(","), a.out, a.neurons, tracking, a.reach_time,
+                   tuple(a.controllers.split(",")))
           if "neurobot" in parts else None)
     fr = (fr3_pose([int(s) for s in (a.fr3_seeds or a.seeds).split(",")], a.fr3_reaches or a.reaches,
                    a.out, a.neurons, tracking) if "fr3" in parts else None)

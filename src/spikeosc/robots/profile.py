@@ -275,6 +275,7 @@ def robot_profile(robot: RobotModel, *, domain_deg: float | None = None,
         damping_on_host=bool(doc.get("damping_on_host", True)),
         neurons=int(doc.get("neurons", 128)),
         layering=str(doc.get("layering", "force-last")),
+        tracking=Tracking.parse(str(doc.get("tracking", ""))),
         source=f"profile file {path.name}" if path else "derived from the model",
         orientation=derived_orientation_gains(robot, q_home, bandwidth or DEFAULT_BANDWIDTH) if n >= 6 else None,
     )
