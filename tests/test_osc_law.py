@@ -252,3 +252,10 @@ def test_tracking_terms_take_the_fr3_pose_tasks_lag_and_friction_offset_out():
     assert rmse["tracking"] < 0.5 * rmse["plain"], rmse
     assert hold["tracking"] < 0.5 * hold["plain"], hold
     assert m["tracking"]["orientation_rmse_rad"] < m["plain"]["orientation_rmse_rad"]
+
+
+def test_reach_refuses_an_unknown_tracking_term_in_one_line(tmp_path):
+    r = spikeosc("reach", "--reaches", "1", "--tracking", "velocity-ff,bogus", "--out", tmp_path / "o")
+    assert r.returncode == 2
+    assert "--tracking: unknown tracking term(s) ['bogus']" in r.stderr
+    assert not (tmp_path / "o" / "metrics.json").exists()
