@@ -217,6 +217,10 @@ def test_velocity_feedforward_removes_the_damping_on_a_target_followed_exactly()
         f_plain, f_ff = plain(x, v, x), ff(x, v, x)
     assert np.allclose(f_plain, [-1.2, 0.48, 0.0])  # -24 N s/m x v
     assert np.allclose(f_ff, 0.0, atol=1e-9)
+    # a target that gives its velocity (an online target) is used as it is, on the first step
+    # already and counted once
+    given = TaskPD(g, tracking=Tracking(velocity_ff=True), dt=dt)
+    assert np.allclose(given(x, v, x, v), 0.0, atol=1e-12)
 
 
 def test_integral_grows_at_its_rate_and_stops_at_its_share_of_the_clip():

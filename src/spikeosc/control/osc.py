@@ -165,12 +165,15 @@ class TrackingTerms:
         self.x_prev = None
         self.z = None
 
-    def finish(self, f: np.ndarray, x_des: np.ndarray, err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(f clipped, clip masks (B,) int) for unclipped f (B, m), x_des (B, 3), err (B, m)."""
+    def finish(self, f: np.ndarray, x_des: np.ndarray, err: np.ndarray,
+               v_des: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(f clipped, clip masks (B,) int) for unclipped f (B, m), x_des (B, 3), err (B, m);
+        `v_des` (B, 3), where the caller knows the target's velocity, replaces step 1's estimate."""
         x_des = np.asarray(x_des, dtype=float)
         if self.z is None:
             self.z = np.zeros_like(f)
         v = np.zeros_like(x_des) if self.x_prev is None else (x_des - self.x_prev) / self.dt
+        v = v if v_des is None else np.asarray(v_des, dtype=float)
         self.x_prev = x_des.copy()
         f = f.copy()
         f[:, :3] += self.kv_ff[:3] * v                                            # step 1
@@ -217,14 +220,19 @@ class TaskPD:
             np.broadcast_to(np.asarray(v_des, dtype=float), x2.shape))
         x2 = np.ascontiguousarray(x2)
         f = np.empty_like(x2)
-        lim = float(self.gains.force_limit) if self.terms is None else np.inf
+        if self.terms is None:
+            lim = float(self.gains.force_limit)
+            for b in range(x2.shape[0]):
+                self.count(pd_force(x2[b], xd2[b], des[b], vd[b], self.kp, self.kv, lim, f[b]))
+            return f[0] if single else f
+        # the tracking terms: the clip comes after them, and they own the feedforward (a given
+        # v_des replaces the one from the target's samples)
+        zero = np.zeros(3)
         for b in range(x2.shape[0]):
-            self.count(pd_force(x2[b], xd2[b], des[b], vd[b], self.kp, self.kv, lim, f[b]))
-        if self.terms is not None:  # the clip comes after the tracking terms
-            self.steps -= x2.shape[0]
-            f, masks = self.terms.finish(f, des, des - x2)
-            for m in masks:
-                self.count(int(m))
+            pd_force(x2[b], xd2[b], des[b], zero, self.kp, self.kv, np.inf, f[b])
+        f, masks = self.terms.finish(f, des, des - x2, None if v_des is None else vd)
+        for m in masks:
+            self.count(int(m))
         return f[0] if single else f
 
 
