@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from spikeosc.control.nullspace import PostureGains
-from spikeosc.control.osc import Gains, OrientationGains, task_inertia
+from spikeosc.control.osc import Gains, OrientationGains, Tracking, task_inertia
 from spikeosc.control.trajectory import ReachConfig
 from spikeosc.robots.model import ModelError, RobotModel
 from spikeosc.sim.plant import PlantConfig
@@ -106,6 +106,9 @@ class RobotProfile:
     # How a law too wide for one layer is layered (spikeosc.factor.layered.PATTERNS): the force
     # in the last layer only, or rotated into the link frames (recursive Newton-Euler).
     layering: str = "force-last"
+    # The host's velocity feedforward and integral in f* (control.osc.Tracking): off, the
+    # paper's f* = kp (x_des - x) - kv xdot, unless the profile file or the command line says so.
+    tracking: Tracking = Tracking()
     source: str = "derived from the model"
 
     @property
@@ -272,6 +275,7 @@ def robot_profile(robot: RobotModel, *, domain_deg: float | None = None,
         damping_on_host=bool(doc.get("damping_on_host", True)),
         neurons=int(doc.get("neurons", 128)),
         layering=str(doc.get("layering", "force-last")),
+        tracking=Tracking.parse(str(doc.get("tracking", ""))),
         source=f"profile file {path.name}" if path else "derived from the model",
         orientation=derived_orientation_gains(robot, q_home, bandwidth or DEFAULT_BANDWIDTH) if n >= 6 else None,
     )
