@@ -60,6 +60,12 @@ def draw(
     sensor_fault_rate: float = typer.Option(0.0, "--sensor-fault-rate", help="probability that each joint "
                                             "reading of a control step is lost (NaN), 0 to 1"),
     json: bool = typer.Option(False, "--json", help="print the metrics JSON to stdout instead of the table"),
+    adapt: bool = typer.Option(False, "--adapt", help="add the adaptive spiking pool (PES from the PD's command; "
+                               "docs/adaptation.md); its learned decoders go into OUT/controller.npz"),
+    adapt_rate: float = typer.Option(None, "--adapt-rate", help="the adaptive pool's learning rate kappa (1/s)"),
+    adapt_neurons: int = typer.Option(None, "--adapt-neurons", help="neurons of a new adaptive pool"),
+    adapt_velocity: bool = typer.Option(False, "--adapt-velocity", help="qdot among a new adaptive pool's inputs"),
+    adapt_freeze: bool = typer.Option(False, "--adapt-freeze", help="run the adaptive pool without learning"),
 ) -> None:
     """Draw a shape on a surface that a shaker moves around, and measure tracking and contact."""
     from dataclasses import replace
@@ -82,6 +88,13 @@ def draw(
         raise UserError(f"--sensor-fault-rate {sensor_fault_rate} is not a probability (0 to 1)")
     if not (size > 0):
         raise UserError(f"--size {size!r} must be a positive number of metres (at most 0.06)")
+    if (adapt_rate is not None or adapt_neurons is not None or adapt_freeze or adapt_velocity) and not adapt:
+        raise UserError("--adapt-rate, --adapt-neurons, --adapt-velocity and --adapt-freeze need --adapt")
+    if adapt and controller != "neural":
+        raise UserError("--adapt needs --controller neural (the adaptive pool joins the spiking network)")
+    from spikeosc.commands.robot_options import adaptive_config
+
+    acfg = adaptive_config(adapt_rate, adapt_neurons, adapt_freeze, seed, adapt_velocity) if adapt else None
     if controller == "neural" and controller_file is None:
         check_build_memory(neurons)
     cfg = replace(DrawConfig(), shape=shape, perturb=perturb, duration=duration, speed=speed, size=size)
@@ -107,10 +120,10 @@ def draw(
         raise UserError(str(exc)) from None
     with output_lock(out):
         pcfg = PlantConfig(sensor_fault_rate=float(sensor_fault_rate), fault_seed=int(seed))
-        _draw(cfg, controller, seed, out, video, duration, neurons, controller_file, decode, json, pcfg)
+        _draw(cfg, controller, seed, out, video, duration, neurons, controller_file, decode, json, pcfg, acfg)
 
 
-def _draw(cfg, controller, seed, out, video, duration, neurons, controller_file, decode, json, pcfg):
+def _draw(cfg, controller, seed, out, video, duration, neurons, controller_file, decode, json, pcfg, adapt=None):
     from spikeosc.experiments.draw import draw_experiment, render_video
     from spikeosc.experiments.neural import DRAW_NOISE_T_AVG, NeuralOptions
     from spikeosc.nef.compiled import CompiledFileError
@@ -121,7 +134,7 @@ def _draw(cfg, controller, seed, out, video, duration, neurons, controller_file,
             opts = NeuralOptions(neurons=neurons, decode=decode, noise_t_avg=DRAW_NOISE_T_AVG)
             result, written = draw_experiment(cfg, controller, seed, out, pcfg, opts=opts,
                                               controller_file=controller_file, video=video, on_progress=update,
-                                              log=stderr.print)
+                                              log=stderr.print, adapt=adapt)
         except (ValueError, OSError, CompiledFileError) as exc:
             raise UserError(str(exc)) from None
     if video:

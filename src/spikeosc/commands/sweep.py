@@ -68,6 +68,11 @@ def sweep(
     json: bool = typer.Option(False, "--json", help="print sweep.json to stdout instead of the table"),
     workers: int = typer.Option(None, help="local worker processes for the runs (default: the number of "
                                            "cores; 1 = one after another in this process)"),
+    adapt: bool = typer.Option(False, "--adapt", help="the adaptive spiking pool beside every neural run, "
+                               "learning online from its first step (docs/adaptation.md)"),
+    adapt_rate: float = typer.Option(None, "--adapt-rate", help="the adaptive pool's learning rate kappa (1/s)"),
+    adapt_neurons: int = typer.Option(None, "--adapt-neurons", help="the adaptive pool's neurons"),
+    adapt_velocity: bool = typer.Option(False, "--adapt-velocity", help="qdot among the adaptive pool's inputs"),
     scheduler: str = typer.Option(None, help="a Dask scheduler (tcp://HOST:PORT) to run the runs on instead "
                                              "of local workers; needs spikeosc\\[dask] (docs/distributed.md)"),
 ) -> None:
@@ -91,6 +96,14 @@ def sweep(
     check_count(workers, "--workers", 1, 1024, why="local worker processes")
     if scheduler is not None and ":" not in scheduler:  # --workers does not apply: the cluster has its own
         raise UserError(f"--scheduler {scheduler!r} is not a scheduler address; expected tcp://HOST:PORT")
+    if (adapt_rate is not None or adapt_neurons is not None or adapt_velocity) and not adapt:
+        raise UserError("--adapt-rate, --adapt-neurons and --adapt-velocity need --adapt")
+    adapt_fields = None
+    if adapt:
+        from spikeosc.commands.robot_options import adaptive_config
+
+        adapt_fields = adaptive_config(adapt_rate, adapt_neurons, False, 0, adapt_velocity).to_dict()
+        del adapt_fields["seed"]  # each run's own
     opts = NeuralOptions(neuron=neuron, encoders=encoders, tuning=tuning, decode=decode, filter_tau=filter_tau,
                          dt=dt)
     check_neural_options(opts)
@@ -100,7 +113,7 @@ def sweep(
         out = ensure_writable_dir(out)
     except OutputError as exc:
         raise UserError(str(exc)) from None
-    plan = SweepPlan(ns, reaches, ss)
+    plan = SweepPlan(ns, reaches, ss, adapt=adapt_fields)
     keys = plan.keys()
     with output_lock(out), progress_bar("sweep runs", len(keys)) as update_runs:
         done = [0]

@@ -266,8 +266,10 @@ def run_draw(
     reference: Controller | None = None,
     on_progress: Callable[[int, int], None] | None = None,
     extra_params: dict | None = None,
+    host=(),
 ) -> DrawResult:
-    """Run the drawing task; the perturbation draws from `np.random.default_rng(seed)`."""
+    """Run the drawing task; the perturbation draws from `np.random.default_rng(seed)`. `host`:
+    host terms added to the controller's torques (the adaptive pool, `spikeosc.runtime.adaptive`)."""
     cfg.validate()
     shape = make_shape(cfg.shape, cfg.size, cfg.speed)
     pert = parse_perturbation(cfg.perturb)
@@ -291,7 +293,7 @@ def run_draw(
     t0 = time.perf_counter()
     # the online target and the shaker's hook run on the engine's Python backend
     ep = engine.Episode(plant, controller, pd, cfg.duration, q_start, target_online=tracker,
-                        reference=reference, hooks=(rec,))
+                        reference=reference, hooks=(rec,), host=tuple(host))
     log = engine.run(ep, on_progress=on_progress)
     wall = time.perf_counter() - t0
     kept = len(log["t"])  # fewer than steps when the run was stopped (run_loop's guard)
@@ -338,7 +340,8 @@ def write_draw_outputs(result: DrawResult, out: Path, title: str) -> dict[str, l
 def draw_experiment(cfg: DrawConfig, controller_name: str, seed: int, out: Path, plant_cfg: PlantConfig, *,
                     opts=None, controller_file: Path | None = None,
                     video: bool = False, on_progress: Callable[[int, int], None] | None = None,
-                    log: Callable[[str], None] = lambda s: None) -> tuple[DrawResult, dict[str, list[str]]]:
+                    log: Callable[[str], None] = lambda s: None,
+                    adapt=None) -> tuple[DrawResult, dict[str, list[str]]]:
     """One `spikeosc draw` run into `out` (Neurobot), in order:
       1. remove what an earlier run left in `out` that this run will not rewrite (a video when
          none is asked for, a controller.npz this run neither builds nor was given);
@@ -346,8 +349,13 @@ def draw_experiment(cfg: DrawConfig, controller_name: str, seed: int, out: Path,
          built here with `opts` (NeuralOptions; default 256 QIF neurons per pool and the drawing's
          ridge, DRAW_NOISE_T_AVG, validated for contact-time spike noise) by
          experiments.neural.controller_for, saved as out/controller.npz;
-      3. run the drawing (run_draw), with the analytical controller as the torque reference of a
-         network, and write metrics.json, log.npz, the figures and scene.xml.
+      3. with `adapt` (an AdaptiveConfig; a network only) the adaptive pool joins as a host term:
+         the file's adaptive section (learned decoders) if it has one, else a new pool
+         (`runtime.adaptive.make_adaptive_term`);
+      4. run the drawing (run_draw), with the analytical controller as the torque reference of a
+         network, and write metrics.json, log.npz, the figures and scene.xml; with the pool, its
+         readouts in metrics["adaptive"] and the network with the learned decoders as
+         out/controller.npz.
     The video (render_video) is the caller's, after this. Returns (result, written paths); the
     network's file is params["controller_file"].
     Raises ValueError / CompiledFileError for a network that cannot run here."""
@@ -381,9 +389,24 @@ def draw_experiment(cfg: DrawConfig, controller_name: str, seed: int, out: Path,
         reference = AnalyticalController(rm)
         extra = {"neural": opts.to_dict(), "controller_file": str(src.path),
                  "compiled_settings": getattr(src.compiled, "settings", {})}
-    result = run_draw(ctrl, controller_name, seed, out, cfg, plant_cfg, reference=reference,  # 3
-                      on_progress=on_progress, extra_params=extra)
+    host = []
+    if adapt is not None:  # 3
+        if controller_name != "neural":
+            raise ValueError("the adaptive pool joins the spiking network: it needs the neural controller")
+        from spikeosc.robots.profile import robot_profile
+        from spikeosc.runtime.adaptive import make_adaptive_term
+
+        host = [make_adaptive_term(rm, robot_profile(rm), adapt, compiled=src.compiled,
+                                   control_period=plant_cfg.control_period)]
+    result = run_draw(ctrl, controller_name, seed, out, cfg, plant_cfg, reference=reference,  # 4
+                      on_progress=on_progress, extra_params=extra, host=host)
     m = result.metrics
+    if host:
+        from dataclasses import replace
+
+        m["adaptive"] = host[0].stats()
+        replace(src.compiled, adaptive=host[0].section()).save(own)
+        result.params["adaptive_file"] = str(own)
     written = write_draw_outputs(result, out, f"{DRAW_ROBOT} draws a {m['shape']} under {m['perturbation']}: "
                                               f"{controller_name} controller, seed {seed}")
     return result, written

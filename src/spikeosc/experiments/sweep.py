@@ -48,6 +48,9 @@ class SweepPlan:
     neurons: tuple[int, ...]
     reaches: int
     seeds: tuple[int, ...]
+    # The adaptive pool beside every neural run (`--adapt`): AdaptiveConfig fields, the seed
+    # taken from the run's; None: no pool (the paper's sweep).
+    adapt: dict | None = None
 
     def keys(self) -> list[tuple[str, int | None, int]]:
         out = []
@@ -102,8 +105,10 @@ def controller_path(out: Path, robot: RobotModel, opts: NeuralOptions, n: int, s
 
 
 def run_settings(robot: RobotModel, kind: str, n: int | None, seed: int, reaches: int, opts: NeuralOptions,
-                 plant_cfg: PlantConfig, gains: Gains | None = None) -> dict:
-    """Every setting that changes one sweep run's numbers; its hash keys the run file."""
+                 plant_cfg: PlantConfig, gains: Gains | None = None, adapt: dict | None = None) -> dict:
+    """Every setting that changes one sweep run's numbers; its hash keys the run file. `adapt`
+    (SweepPlan.adapt) enters a neural run's settings only when given, so runs without the
+    adaptive pool keep their earlier hashes."""
     s = {"spikeosc": spikeosc.__version__, "robot": robot_fingerprint(robot), "controller": kind,
          "seed": int(seed), "reach": ReachConfig(n_reaches=int(reaches)).to_dict(),
          "plant": plant_cfg.to_dict(), "gains": (gains or Gains()).to_dict(),
@@ -113,7 +118,16 @@ def run_settings(robot: RobotModel, kind: str, n: int | None, seed: int, reaches
         s["neural"] = {**opts.to_dict(), "neurons": int(n)}
         s["controller"] = "neural"
         s["build"] = controller_settings(robot, opts, n, seed)
+        if adapt is not None:
+            s["adapt"] = adaptive_settings(adapt, seed)
     return s
+
+
+def adaptive_settings(adapt: dict, seed: int) -> dict:
+    """The adaptive pool's full AdaptiveConfig of a run (its seed the run's), as a dict."""
+    from spikeosc.runtime.adaptive import AdaptiveConfig
+
+    return AdaptiveConfig(**{**adapt, "seed": int(seed)}).to_dict()
 
 
 RECORD_FIELDS = ("key", "controller", "neurons_per_pool", "seed", "rmse_m", "rmse_pct", "per_reach_rmse_m",
@@ -132,6 +146,7 @@ def _compute_run(robot, kind, n, seed, plan, opts, plant_cfg, settings: dict, cp
     """
     reach_cfg = ReachConfig(n_reaches=plan.reaches)
     built = None
+    host = []  # the adaptive pool of a neural run (plan.adapt)
     if kind == "analytical":
         result = run_reach(robot, AnalyticalController(robot), "analytical", seed, reach=reach_cfg,
                            gains=Gains(), plant=plant_cfg, on_progress=on_progress)
@@ -142,9 +157,16 @@ def _compute_run(robot, kind, n, seed, plan, opts, plant_cfg, settings: dict, cp
         if src.built and not save_controller:
             built = src.compiled
         ctrl = make_runtime(src.compiled, o, seed)
+        if plan.adapt is not None:  # the adaptive pool, learning from the run's first step
+            from spikeosc.robots.profile import robot_profile
+            from spikeosc.runtime.adaptive import AdaptiveConfig, make_adaptive_term
+
+            host = [make_adaptive_term(robot, robot_profile(robot),
+                                       AdaptiveConfig(**adaptive_settings(plan.adapt, seed)),
+                                       compiled=src.compiled, control_period=plant_cfg.control_period)]
         result = run_reach(robot, ctrl, "neural", seed, reach=reach_cfg, gains=Gains(), plant=plant_cfg,
                            reference=AnalyticalController(robot), on_progress=on_progress,
-                           extra_params={"neural": o.to_dict()})
+                           extra_params={"neural": o.to_dict()}, host=host)
     key = run_key(kind, n, seed)
     log = result.log
     k_end = int(round(EXCERPT_REACHES * result.traj.segment_time / plant_cfg.control_period))
@@ -165,6 +187,8 @@ def _compute_run(robot, kind, n, seed, plan, opts, plant_cfg, settings: dict, cp
     for flag in ("diverged", "diverged_reason", "diverged_at_s"):
         if flag in m:
             record[flag] = m[flag]
+    if host:
+        record["adaptive"] = host[0].stats()
     record["settings_hash"] = settings_hash(settings)
     record["settings"] = settings
     return {"record": record, "excerpt": excerpt, "compiled": built}
@@ -225,7 +249,7 @@ def scan_sweep_dir(robot: RobotModel, plan: SweepPlan, out: Path, opts: NeuralOp
             if parsed is None:
                 continue
             kind, n, seed = parsed
-            want = run_settings(robot, kind, n, seed, plan.reaches, opts, plant_cfg)
+            want = run_settings(robot, kind, n, seed, plan.reaches, opts, plant_cfg, adapt=plan.adapt)
             rec = _load_record(f)
             if rec is None:
                 stale.append((f, "unreadable or incomplete"))
@@ -363,7 +387,7 @@ def run_sweep(robot: RobotModel, plan: SweepPlan, out: Path, opts: NeuralOptions
 
     for kind, n, seed in keys:  # reused runs are announced in plan order (serially: between the runs)
         key = run_key(kind, n, seed)
-        settings = run_settings(robot, kind, n, seed, plan.reaches, opts, plant_cfg)
+        settings = run_settings(robot, kind, n, seed, plan.reaches, opts, plant_cfg, adapt=plan.adapt)
         if key in state.reusable:
             by_key[key] = state.reusable[key]
             reused.append(key)
@@ -402,7 +426,7 @@ def run_sweep(robot: RobotModel, plan: SweepPlan, out: Path, opts: NeuralOptions
     summary["removed_stale_files"] = [p.relative_to(out).as_posix() for p in removed]
     summary["params"] = {"neural": opts.to_dict(), "plant": plant_cfg.to_dict(), "gains": Gains().to_dict(),
                          "robot": robot.name, "robot_fingerprint": robot_fingerprint(robot),
-                         "spikeosc": spikeosc.__version__}
+                         "spikeosc": spikeosc.__version__, "adapt": plan.adapt}
     if failures:
         summary["failed_runs"] = [{"key": run_key(*k), "reason": failures[run_key(*k)]}
                                   for k in keys if run_key(*k) in failures]
