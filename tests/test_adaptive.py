@@ -211,3 +211,49 @@ def test_reuse_takes_only_identical_fixed_controller_runs():
         r for r in earlier["runs"] if r["case"] == {"condition": "friction", "controller": "neural", "seed": 0})["test"]["hold_m"]
     assert reusable(replace(same, test_reaches=same.test_reaches + 1), earlier) == {}
     assert reusable(replace(same, payload_kg=0.5), earlier) == {}
+
+
+def test_still_speed_gates_learning_to_the_arm_at_rest(neurobot):
+    """With still_speed the PD's command trains the pool at rest (qdot = 0) as before, and not
+    while the joints move at 10 still_speeds (weight e^-100)."""
+    cfg = AdaptiveConfig(neurons=400, learning_rate=4.0, still_speed=0.05)
+    lo, hi = input_box(robot_profile(neurobot), neurobot.n, cfg.speed_range, velocity=False)
+    pool = draw_pool(neurobot.n, lo, hi, cfg, neuron="lif")
+    q, f = np.zeros((1, 3)), np.array([[0.2, -0.1, 0.3]])
+    moving, still = AdaptiveTerm(neurobot, pool, cfg), AdaptiveTerm(neurobot, pool, cfg)
+    ungated = AdaptiveTerm(neurobot, pool, replace(cfg, still_speed=0.0))
+    for _ in range(50):
+        moving(q, np.array([[0.5, 0.0, 0.0]]), f)
+        still(q, np.zeros((1, 3)), f)
+        ungated(q, np.array([[0.5, 0.0, 0.0]]), f)
+    assert np.abs(moving.decoders).max() < 1e-30 < np.abs(still.decoders).max()
+    assert np.array_equal(still.decoders, ungated.decoders)  # qdot is no input: same activities
+    with pytest.raises(ValueError, match="still_speed"):
+        AdaptiveConfig(still_speed=-1.0).validate()
+
+
+def test_sweep_and_draw_adapt_through_the_console_script(small_file, tmp_path):
+    """--adapt on sweep (every neural run learns from its first step; the analytical run has no
+    pool) and on draw (its learned decoders saved into OUT/controller.npz)."""
+    out = tmp_path / "sweep"
+    r = spikeosc("sweep", "--neurons", "16", "--reaches", "1", "--neuron", "lif", "--encoders", "random",
+                 "--tuning", "analytic", "--workers", "1", "--adapt", "--adapt-neurons", "200", "--out", out, "--json")
+    assert r.returncode == 0, r.stderr
+    runs = {x["key"]: x for x in json.loads(r.stdout)["runs"]}
+    a = runs["neural-16-seed0"]["adaptive"]
+    assert a["neurons"] == 200 and a["trained_s"] == pytest.approx(6.0) and a["max_abs_decoder"] > 0
+    assert "adaptive" not in runs["analytical-seed0"]
+    assert runs["neural-16-seed0"]["settings"]["adapt"]["neurons"] == 200
+    d = tmp_path / "draw"
+    r = spikeosc("draw", "--controller-file", small_file, "--duration", "2", "--adapt", "--adapt-neurons", "200",
+                 "--out", d, "--json")
+    assert r.returncode == 0, r.stderr
+    a = json.loads(r.stdout)["metrics"]["adaptive"]
+    assert a["trained_s"] == pytest.approx(2.0) and a["neurons"] == 200
+    learned = CompiledController.load(d / "controller.npz").adaptive
+    assert learned is not None and np.abs(learned.decoders).max() == pytest.approx(a["max_abs_decoder"])
+    for cmd, args, words in (("sweep", ("--adapt-rate", "2"), "need --adapt"),
+                             ("draw", ("--adapt-neurons", "200"), "need --adapt"),
+                             ("draw", ("--adapt", "--controller", "analytical"), "--controller neural")):
+        r = spikeosc(cmd, "--out", tmp_path / "bad", *args)
+        assert r.returncode == 2 and words in r.stderr, (cmd, args, r.stderr)

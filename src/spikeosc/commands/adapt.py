@@ -40,6 +40,9 @@ def adapt_bench(
     long_reaches: int = typer.Option(0, "--long-reaches", help="the long run's reaches (100 = 10 min of robot time); 0: none"),
     adapt_rate: float = typer.Option(None, "--adapt-rate", help="learning rate kappa (1/s)"),
     adapt_neurons: int = typer.Option(None, "--adapt-neurons", help="adaptive pool neurons"),
+    adapt_decay: float = typer.Option(None, "--adapt-decay", help="the pool's decoder leak (1/s), 0: none"),
+    still_speed: float = typer.Option(None, "--still-speed", help="learn only near rest: the training signal "
+                                      "weighted by exp(-(|qdot|/S)^2), S in rad/s; 0: always"),
     workers: int = typer.Option(1, help="worker processes"),
     reuse: Path = typer.Option(None, help="an earlier adaptation.json: its analytical and neural cases of the "
                                "same robot, reaches, plants and controller file are taken, not run again"),
@@ -50,6 +53,7 @@ def adapt_bench(
     from spikeosc.commands.robot_options import adaptive_config, with_model_error
     from spikeosc.experiments.adaptation import ALL_CONTROLLERS, AdaptationPlan, run_benchmark
     from spikeosc.robots.model import RobotModel
+    from spikeosc.runtime.adaptive import AdaptiveConfig
     from spikeosc.sim.plant import PlantConfig
 
     try:
@@ -72,6 +76,13 @@ def adapt_bench(
         adapt["neurons"] = acfg.neurons
     if velocity:
         adapt["velocity"] = True
+    for name, value in (("decay", adapt_decay), ("still_speed", still_speed)):
+        if value is not None:
+            adapt[name] = float(value)
+    try:
+        AdaptiveConfig(**adapt).validate()
+    except ValueError as exc:
+        raise UserError(f"adapt-bench: {exc}") from None
     earlier = None
     if reuse is not None:
         import json

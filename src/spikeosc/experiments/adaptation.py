@@ -459,6 +459,12 @@ def section_from(doc: dict, out_dir: Path, root: Path | None = None) -> dict:
              f"--train-reaches {plan.train_reaches} --conditions {','.join(plan.conditions)} "
              f"--controllers {','.join(plan.controllers)} --payload {plan.payload_kg:g} "
              f"--model-error {(plan.mass_scale - 1) * 100:g} --long-reaches {plan.long_reaches}")
+    for key, flag in (("learning_rate", "--adapt-rate"), ("neurons", "--adapt-neurons"),
+                      ("decay", "--adapt-decay"), ("still_speed", "--still-speed")):
+        if key in plan.adapt:
+            flags += f" {flag} {plan.adapt[key]:g}"
+    if plan.adapt.get("velocity"):
+        flags += " --velocity"
     cfile = f"--controller-file {plan.controller_file} " if plan.controller_file else ""
     return {"title": "Beyond the paper: adaptive spiking control", "status": "ok" if not doc["failures"] else "failed",
             "error": "; ".join(f"{k}: {v}" for k, v in doc["failures"].items()),

@@ -80,8 +80,25 @@ class AdaptiveConfig:
                   those inside the box with room for overshoot and the velocity estimate's
                   encoder noise; 0.25 (measured as for `learning_rate`, kappa 5) clipped 15 % of
                   the inputs and held at 0.96/0.50/1.24 mm against 0.72/0.50/0.40.
-    decay         decoder leak [1/s] (0: none): d -= decay T d each step, a bound on what the
-                  decoders can drift to if the training signal never averages to zero.
+    decay         decoder leak [1/s]: d -= decay T d each step (0: none). PES moves the decoders
+                  only within the span of the activities it has seen, and pulls each direction of
+                  that span back at a rate set by its share of the pool's activity covariance;
+                  what of the training signal no function of q can follow (friction's
+                  hysteresis, spike and encoder noise, the motion's own terms) walks the weakly
+                  pulled directions without bound, while the torque they decode at the visited
+                  states stays the same. The leak pulls every direction back at >= decay, so the
+                  decoders settle within a few 1/decay (their steady state is the ridge-
+                  regularized least-squares fit of the training signal), and at a held state
+                  the PD is left decay / kappa = 0.4 % of the learned torque to push.
+                  Measured (Neurobot, friction, seed 0, `benchmarks/adaptation_long.py`, blocks
+                  of 10 reaches = 60 s): decay 0, ||D|| 7.2e-5, 9.9e-5, 1.31e-4, 1.63e-4,
+                  1.83e-4 N m/Hz after 1-5 blocks, rising by ~3e-5 a block, the learned
+                  torque's RMS over the box 0.17-0.31 N m without a trend; decay 0.02, ||D||
+                  5.1e-5, 3.7e-5, 5.6e-5, 4.7e-5 with the same holds (block means 0.51-0.73 mm
+                  per axis, decay 0: 0.46-0.83). 1/0.02 = 50 s, 8 reaches: long against the
+                  0.2 s in which the PD's residual is learned, short against 10 minutes. (The
+                  first design, pool over q and qdot, kappa 5, decay 0.05, grew as well: there
+                  the pool learned the velocity estimate's noise, `velocity` below.)
     velocity      qdot among the pool's inputs; False (q alone): the pool learns torques of the
                   posture only (gravity, payload, the friction a hold needs). With qdot the pool
                   also learned from the PD's damping term -kv xdot, whose velocity estimate
@@ -92,6 +109,17 @@ class AdaptiveConfig:
                   diverged at 286 s. q alone, same goals (seed 0, 10 reaches): decoder norm
                   3e-5 then 5e-5, against 2.9e-4 then 5.6e-4 with qdot (kappa 2) and 3.3e-4 then
                   5.1e-4 (kappa 5, decay 0.05/s).
+    still_speed   learn only while the arm is near rest [rad/s] (0: always): the training
+                  signal of a robot is weighted by exp(-(|qdot| / still_speed)^2), |qdot| the
+                  norm of the measured joint speed. A pool over q alone can learn only torques
+                  of the posture; in motion the PD's command also carries what depends on qdot
+                  and qddot (the network's inertial and velocity decode errors, the tracking
+                  lag), which no function of q can cancel. Off by default, measured: 0.05
+                  rad/s (Neurobot, friction, seed 0, the first 10 reaches of the long run
+                  above) held at 3.08/2.53/2.57 mm against 0.62/0.69/0.64 ungated: a hold is
+                  seldom at rest for the gate (one encoder count, 1.5 mrad, through the 1 ms
+                  finite difference and its 5 ms filter reads as ~0.27 rad/s, computed), so it
+                  starves the learning where the hold offset is made.
     seed          draws of the pool's neurons and encoders, and their initial states.
     frozen        no learning (the decoders stay as loaded).
     input_mode    the encoder FPGA's spike generation (QIF), as the network's.
@@ -102,8 +130,9 @@ class AdaptiveConfig:
     learning_rate: float = 5.0
     filter_tau: float = DEFAULT_FILTER_TAU
     speed_range: float = 0.5
-    decay: float = 0.0
+    decay: float = 0.02
     velocity: bool = False
+    still_speed: float = 0.0
     seed: int = 0
     frozen: bool = False
     input_mode: str = "deterministic"
@@ -116,7 +145,7 @@ class AdaptiveConfig:
             raise ValueError(f"adaptive neurons {self.neurons!r}: expected an integer >= 1")
         if self.neuron is not None and self.neuron not in MODELS:
             raise ValueError(f"adaptive neuron model {self.neuron!r}: expected one of {', '.join(MODELS)}")
-        for name in ("learning_rate", "decay"):
+        for name in ("learning_rate", "decay", "still_speed"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"adaptive {name} {v!r}: expected a finite number >= 0")
@@ -326,6 +355,9 @@ class AdaptiveTerm:
         x = np.ascontiguousarray(np.concatenate([q, qdot], axis=1) if self.velocity else q)
         learn = self.learning and f is not None
         train = self.training_signal(q, np.atleast_2d(f)) if learn else np.zeros((self.batch, self.n))
+        if learn and self.config.still_speed > 0:
+            speed = np.linalg.norm(qdot, axis=1) / self.config.still_speed
+            train *= np.exp(-speed**2)[:, None]
         T = self.control_period
         gain = self.config.learning_rate * T / (self.n_neurons * self.mean_sq_rate) if learn else 0.0
         leak = self.config.decay * T if learn else 0.0
