@@ -6,7 +6,7 @@
 Neurobot, its profile's plant (friction, motor, encoders), the neural controller of
 CONTROLLER.npz (default /tmp/adapt/neurobot.npz, `spikeosc build --robot neurobot --seed 0`) and
 one adaptive pool (seed 0, AdaptiveConfig defaults, decoder leak DECAY 1/s, the JSON's other
-fields), learning throughout, REACHES reaches in blocks of BLOCK (goals of seed 7000 + block).
+fields; its "disable": plant features switched off, e.g. ["friction"]), learning throughout, REACHES reaches in blocks of BLOCK (goals of seed 7000 + block).
 After each block it appends to OUT.json (so a stopped run keeps its blocks):
   decoder_norm      ||D|| (Frobenius, N m / Hz)
   function_rms_nm   RMS of the learned torque over 300 uniform states of the pool's input box
@@ -19,6 +19,10 @@ After each block it appends to OUT.json (so a stopped run keeps its blocks):
     python benchmarks/adaptation_long.py plot OUT.png A.json [B.json ...]
 
 draws the runs side by side: decoder norm, learned-function RMS and hold offsets per block.
+
+    python benchmarks/adaptation_long.py fixed OUT.json [CONTROLLER.npz]
+
+runs the fixed controllers (the file's network, the analytical law) on blocks 1-9's goals.
 """
 
 import json
@@ -66,15 +70,41 @@ def plot(png: str, files: list[str]) -> None:
     fig.savefig(png, dpi=120)
 
 
+def fixed(out: str, cfile: str) -> None:
+    from spikeosc.control.osc import AnalyticalController
+
+    robot = RobotModel.builtin("neurobot")
+    prof = robot_profile(robot)
+    pcfg = prof.plant
+    compiled = load_compiled(cfile)
+    res = []
+    for kind in ("neural", "analytical"):
+        for b in range(1, 10):
+            t0 = time.time()
+            ctrl = (make_runtime(compiled, NeuralOptions(neurons=prof.neurons, decode=prof.decode), 0,
+                                 control_period=pcfg.control_period) if kind == "neural" else AnalyticalController(robot))
+            r = run_reach(robot, ctrl, kind, 7000 + b, reach=prof.reach_config(10), plant=pcfg, profile=prof)
+            res.append({"controller": kind, "block": b,
+                        "hold_true_mm": (1e3 * np.asarray(r.metrics["hold_offset_m"])).tolist(),
+                        "per_reach_hold_axis_mm": (1e3 * np.asarray(r.metrics["per_reach_hold_offset_m"])).tolist(),
+                        "wall": time.time() - t0})
+            with open(out, "w") as fh:
+                json.dump({"goals": "seed 7000 + block, 10 reaches each, blocks 1-9 of the long run", "runs": res}, fh)
+
+
 def main(argv: list[str]) -> None:
     if argv[0] == "plot":
         return plot(argv[1], argv[2:])
+    if argv[0] == "fixed":
+        return fixed(argv[1], argv[2] if len(argv) > 2 else "/tmp/adapt/neurobot.npz")
     decay, reaches, block, out = float(argv[0]), int(argv[1]), int(argv[2]), argv[3]
     cfile = argv[4] if len(argv) > 4 else "/tmp/adapt/neurobot.npz"
     extra = json.loads(argv[5]) if len(argv) > 5 else {}
     robot = RobotModel.builtin("neurobot")
     prof = robot_profile(robot)
     pcfg = prof.plant
+    for feature in extra.pop("disable", []):
+        pcfg = replace(pcfg, **{f"{feature}_on": False})
     compiled = load_compiled(cfile)
     cfg = replace(AdaptiveConfig(seed=0, decay=decay), **extra)
     term = make_adaptive_term(robot, prof, cfg, compiled=compiled, control_period=pcfg.control_period)
@@ -102,7 +132,7 @@ def main(argv: list[str]) -> None:
                     "diverged": bool(r.metrics.get("diverged"))})
         print(json.dumps(res[-1]), flush=True)
         with open(out, "w") as fh:
-            json.dump({"config": cfg.to_dict(), "controller_file": cfile, "blocks": res}, fh)
+            json.dump({"config": cfg.to_dict(), "controller_file": cfile, "plant": pcfg.to_dict(), "blocks": res}, fh)
         if res[-1]["diverged"]:
             break
 

@@ -86,19 +86,22 @@ class AdaptiveConfig:
                   what of the training signal no function of q can follow (friction's
                   hysteresis, spike and encoder noise, the motion's own terms) walks the weakly
                   pulled directions without bound, while the torque they decode at the visited
-                  states stays the same. The leak pulls every direction back at >= decay, so the
-                  decoders settle within a few 1/decay (their steady state is the ridge-
+                  states stays about the same. The leak pulls every direction back at >= decay,
+                  so the decoders settle within a few 1/decay (their steady state is the ridge-
                   regularized least-squares fit of the training signal), and at a held state
                   the PD is left decay / kappa = 0.4 % of the learned torque to push.
                   Measured (Neurobot, friction, seed 0, `benchmarks/adaptation_long.py`, blocks
-                  of 10 reaches = 60 s): decay 0, ||D|| 7.2e-5, 9.9e-5, 1.31e-4, 1.63e-4,
-                  1.83e-4 N m/Hz after 1-5 blocks, rising by ~3e-5 a block, the learned
-                  torque's RMS over the box 0.17-0.31 N m without a trend; decay 0.02, ||D||
-                  5.1e-5, 3.7e-5, 5.6e-5, 4.7e-5 with the same holds (block means 0.51-0.73 mm
-                  per axis, decay 0: 0.46-0.83). 1/0.02 = 50 s, 8 reaches: long against the
-                  0.2 s in which the PD's residual is learned, short against 10 minutes. (The
-                  first design, pool over q and qdot, kappa 5, decay 0.05, grew as well: there
-                  the pool learned the velocity estimate's noise, `velocity` below.)
+                  of 10 reaches = 60 s, docs/adaptation.md): decay 0, ||D|| 7.2e-5, 9.9e-5,
+                  1.31e-4, 1.63e-4, 1.83e-4, 2.16e-4 N m/Hz after 1-6 blocks (+3e-5 a block),
+                  the largest torque applied 0.44/0.27/0.43 N m throughout, the torque decoded
+                  over the whole input box (most of it never visited) 0.17 to 0.42 N m RMS;
+                  decay 0.02, 10 blocks (10 minutes), ||D|| between 3.7e-5 and 6.4e-5 (means
+                  of the two halves 4.7e-5 and 5.2e-5), largest torque 0.40/0.30/0.46 N m,
+                  holds 0.63/0.53/0.61 mm per axis over blocks 2-6 against 0.70/0.64/0.62 with
+                  decay 0. 1/0.02 = 50 s, 8 reaches: long against the 0.2 s in which the PD's
+                  residual is learned, short against 10 minutes. (The first design, pool over
+                  q and qdot, kappa 5, decay 0.05, grew as well: there the pool learned the
+                  velocity estimate's noise, `velocity` below.)
     velocity      qdot among the pool's inputs; False (q alone): the pool learns torques of the
                   posture only (gravity, payload, the friction a hold needs). With qdot the pool
                   also learned from the PD's damping term -kv xdot, whose velocity estimate
