@@ -450,9 +450,10 @@ def section_from(doc: dict, out_dir: Path, root: Path | None = None) -> dict:
     png = out_dir / "adaptation.png"
     tg = doc["targets"]
     inputs = "(q, qdot)" if plan.adapt.get("velocity", AdaptiveConfig().velocity) else "q"
+    decay = plan.adapt.get("decay", AdaptiveConfig().decay)
     text = (f"An adaptive pool of {plan.adapt.get('neurons', AdaptiveConfig().neurons)} spiking neurons over {inputs}, on the "
             "controller's neuron model and signal path, whose decoders learn online (PES) from the PD's "
-            f"joint-space command J^T f*. Trained for {doc['training_time_s']:.0f} s of robot time "
+            f"joint-space command J^T f*, with a decoder leak of {decay:g}/s. Trained for {doc['training_time_s']:.0f} s of robot time "
             f"({plan.train_reaches} reaches to other goals), then tested, still learning, on the fixed "
             "controllers' goals." + ("" if not tg else " Targets: " + "; ".join(f"{k} = {_fmt(v)}" for k, v in tg.items()) + "."))
     flags = (f"--robot {plan.robot} --seeds {','.join(map(str, plan.seeds))} --reaches {plan.test_reaches} "
