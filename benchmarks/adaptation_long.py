@@ -23,6 +23,13 @@ draws the runs side by side: decoder norm, learned-function RMS and hold offsets
     python benchmarks/adaptation_long.py fixed OUT.json [CONTROLLER.npz]
 
 runs the fixed controllers (the file's network, the analytical law) on blocks 1-9's goals.
+
+    python benchmarks/adaptation_long.py hold OUT.json [CONTROLLER.npz]
+
+the hold's time course: 6 reaches to block 0's goals with the neural controller + a fresh
+adaptive pool (defaults), the neural alone and the analytical law; per reach and axis the mean
+and the standard deviation of the end-effector error over the hold's last second (the hold
+offset is that mean's |.|).
 """
 
 import json
@@ -92,9 +99,37 @@ def fixed(out: str, cfile: str) -> None:
                 json.dump({"goals": "seed 7000 + block, 10 reaches each, blocks 1-9 of the long run", "runs": res}, fh)
 
 
+def hold(out: str, cfile: str) -> None:
+    from spikeosc.control.osc import AnalyticalController
+
+    robot = RobotModel.builtin("neurobot")
+    prof = robot_profile(robot)
+    pcfg = prof.plant
+    compiled = load_compiled(cfile)
+    res = {}
+    for kind in ("neural+adapt", "neural", "analytical"):
+        host = [make_adaptive_term(robot, prof, AdaptiveConfig(seed=0), compiled=compiled,
+                                   control_period=pcfg.control_period)] if kind == "neural+adapt" else []
+        ctrl = AnalyticalController(robot) if kind == "analytical" else make_runtime(
+            compiled, NeuralOptions(neurons=prof.neurons, decode=prof.decode), 0, control_period=pcfg.control_period)
+        r = run_reach(robot, ctrl, kind, 7000, reach=prof.reach_config(6), plant=pcfg, profile=prof, host=host)
+        t, err = r.log["t"], (r.log["x"][:, 0] - r.log["x_des"][:, 0]) * 1e3
+        seg, hold_t = r.traj.segment_time, r.traj.hold_time
+        rows = []
+        for k in range(len(r.traj.goals)):
+            w = (t >= (k + 1) * seg - min(1.0, hold_t)) & (t < (k + 1) * seg)
+            rows.append({"mean_mm": err[w].mean(0).tolist(), "std_mm": err[w].std(0).tolist()})
+        res[kind] = rows
+        print(kind, "std over the last 1 s (mm):", [np.round(x["std_mm"], 2).tolist() for x in rows], flush=True)
+    with open(out, "w") as fh:
+        json.dump({"goals": "seed 7000, 6 reaches", "runs": res}, fh, indent=1)
+
+
 def main(argv: list[str]) -> None:
     if argv[0] == "plot":
         return plot(argv[1], argv[2:])
+    if argv[0] == "hold":
+        return hold(argv[1], argv[2] if len(argv) > 2 else "/tmp/adapt/neurobot.npz")
     if argv[0] == "fixed":
         return fixed(argv[1], argv[2] if len(argv) > 2 else "/tmp/adapt/neurobot.npz")
     decay, reaches, block, out = float(argv[0]), int(argv[1]), int(argv[2]), argv[3]
