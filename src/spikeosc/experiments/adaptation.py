@@ -450,15 +450,22 @@ def section_from(doc: dict, out_dir: Path, root: Path | None = None) -> dict:
     png = out_dir / "adaptation.png"
     tg = doc["targets"]
     inputs = "(q, qdot)" if plan.adapt.get("velocity", AdaptiveConfig().velocity) else "q"
+    decay = plan.adapt.get("decay", AdaptiveConfig().decay)
     text = (f"An adaptive pool of {plan.adapt.get('neurons', AdaptiveConfig().neurons)} spiking neurons over {inputs}, on the "
             "controller's neuron model and signal path, whose decoders learn online (PES) from the PD's "
-            f"joint-space command J^T f*. Trained for {doc['training_time_s']:.0f} s of robot time "
+            f"joint-space command J^T f*, with a decoder leak of {decay:g}/s. Trained for {doc['training_time_s']:.0f} s of robot time "
             f"({plan.train_reaches} reaches to other goals), then tested, still learning, on the fixed "
             "controllers' goals." + ("" if not tg else " Targets: " + "; ".join(f"{k} = {_fmt(v)}" for k, v in tg.items()) + "."))
     flags = (f"--robot {plan.robot} --seeds {','.join(map(str, plan.seeds))} --reaches {plan.test_reaches} "
              f"--train-reaches {plan.train_reaches} --conditions {','.join(plan.conditions)} "
              f"--controllers {','.join(plan.controllers)} --payload {plan.payload_kg:g} "
              f"--model-error {(plan.mass_scale - 1) * 100:g} --long-reaches {plan.long_reaches}")
+    for key, flag in (("learning_rate", "--adapt-rate"), ("neurons", "--adapt-neurons"),
+                      ("decay", "--adapt-decay"), ("still_speed", "--still-speed")):
+        if key in plan.adapt:
+            flags += f" {flag} {plan.adapt[key]:g}"
+    if plan.adapt.get("velocity"):
+        flags += " --velocity"
     cfile = f"--controller-file {plan.controller_file} " if plan.controller_file else ""
     return {"title": "Beyond the paper: adaptive spiking control", "status": "ok" if not doc["failures"] else "failed",
             "error": "; ".join(f"{k}: {v}" for k, v in doc["failures"].items()),
