@@ -119,6 +119,11 @@ def check_neural_options(opts, control_period: float = 1e-3) -> None:
     check_choice(opts.tuning, "--tuning", TUNING_CHOICES)
     check_choice(opts.decode, "--decode", decoding.DECODE_MODES)
     check_choice(opts.backend, "--backend", ("spikeosc", "nengo"))
+    from spikeosc.nef.neurons import MODELS
+
+    check_choice(opts.precision, "--precision", MODELS[opts.neuron].PRECISIONS)
+    if opts.backend == "nengo" and opts.precision != "exact":
+        raise UserError("--precision applies to the spikeosc runtime, not --backend nengo")
     for flag, v in (("--dt", opts.dt), ("--filter-tau", opts.filter_tau), ("--latency", opts.latency),
                     ("--usb-period", opts.usb_period)):
         check_seconds(v, flag, allow_zero=flag in ("--latency", "--filter-tau"))

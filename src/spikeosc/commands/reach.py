@@ -87,6 +87,8 @@ def reach(
     decode: str = typer.Option(None, help="decoder mode: probabilistic, quantized or exact (default the "
                                "profile's: probabilistic for Neurobot, quantized for layered arms)"),
     dt: float = typer.Option(None, help="neural time step (s); default the runtime's"),
+    precision: str = typer.Option("exact", help="neuron step arithmetic: exact (bitwise the NEF kernels) "
+                                  "or fast (LIF: vectorized, polynomial exp/log; docs/precision.md)"),
     filter_tau: float = typer.Option(None, help="host spike filter time constant (s)"),
     latency: float = typer.Option(None, help="USB buffer latency (s)"),
     backend: str = typer.Option("spikeosc", help="network runner for --controller neural: spikeosc or nengo"),
@@ -146,7 +148,7 @@ def reach(
         from spikeosc.experiments.neural import NeuralOptions
 
         opts = NeuralOptions(neurons=prof.neurons if neurons is None else neurons, neuron=neuron, encoders=encoders, tuning=tuning,
-                             decode=decode or prof.decode, dt=dt, filter_tau=filter_tau,
+                             decode=decode or prof.decode, dt=dt, filter_tau=filter_tau, precision=precision,
                              latency=latency, backend=backend)
         check_neural_options(opts, pcfg.control_period)
     reach_cfg = prof.reach_config(reaches)

@@ -39,6 +39,9 @@ class NeuralOptions:
     latency: float | None = None
     usb_period: float | None = None
     input_mode: str = "deterministic"
+    # the runtime neuron step's arithmetic (NeuralController's precision, docs/precision.md); a
+    # run setting, not a build one: not in build_settings, the cache key
+    precision: str = "exact"
     backend: str = "spikeosc"  # or "nengo": the same compiled network stepped by nengo.Simulator
     # Averaging time (s) of spike noise when the build validates the decoder ridge (None: the
     # build's default, spikeosc.nef.compile.DEFAULT_NOISE_T_AVG; 0: static error only). A contact
@@ -49,7 +52,7 @@ class NeuralOptions:
         return asdict(self)
 
     def runtime_kwargs(self) -> dict:
-        kw = {"decode": self.decode, "input_mode": self.input_mode}
+        kw = {"decode": self.decode, "input_mode": self.input_mode, "precision": self.precision}
         for k in ("dt", "filter_tau", "latency", "usb_period"):
             v = getattr(self, k)
             if v is not None:

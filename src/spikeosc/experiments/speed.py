@@ -107,10 +107,11 @@ def _med(xs):
 
 
 # ------------------------------------------------------------------ 1. network alone
-def _ours_network(compiled, dt, decode, B=1):
+def _ours_network(compiled, dt, decode, B=1, precision="exact"):
     from spikeosc.runtime import NeuralController
 
-    ctrl = NeuralController(compiled, batch=B, dt=dt, control_period=1e-3, decode=decode, seed=0)
+    ctrl = NeuralController(compiled, batch=B, dt=dt, control_period=1e-3, decode=decode, seed=0,
+                            precision=precision)
     rng = np.random.default_rng(1)
     q, f = rng.uniform(-0.4, 0.4, (B, 3)), rng.uniform(-4, 4, (B, 3))
     for _ in range(50):
@@ -126,14 +127,14 @@ def _ours_network(compiled, dt, decode, B=1):
     return run, ctrl
 
 
-def _ours_in_numba(compiled, dt, decode):
+def _ours_in_numba(compiled, dt, decode, precision="exact"):
     """Control periods looped inside Numba: no Python call per step, as Brian2's standalone
     main loop and the compiled closed loop run (the per-call cost is the difference)."""
     import numba
 
     from spikeosc.runtime import kernels
 
-    _, ctrl = _ours_network(compiled, dt, decode)
+    _, ctrl = _ours_network(compiled, dt, decode, precision=precision)
     q, f = np.full((1, 3), 0.1), np.full((1, 3), 1.0)
 
     @numba.njit
@@ -222,28 +223,33 @@ def bench_network(quick, log, brian2_modes):
     sim = 0.3 if quick else 1.0
     lif = synthetic(LIF())
     rows = []
-    ours_lif, _ = _ours_network(lif, 1e-3, "exact")
-    ours_lif_p, ctrl_p = _ours_network(lif, 1e-3, "probabilistic")
-    ours_nb = _ours_in_numba(lif, 1e-3, "exact")
+    # ours: (engine label, decode, run) for both runtime precisions (docs/precision.md), side by side
+    ours = []
+    for precision in ("exact", "fast"):
+        tag = "" if precision == "exact" else ", precision fast"
+        run_p, ctrl = _ours_network(lif, 1e-3, "probabilistic", precision=precision)
+        ctrl_p = ctrl if precision == "exact" else ctrl_p  # its mean rate is reported
+        ours += [(f"spikeosc{tag}", "exact", _ours_network(lif, 1e-3, "exact", precision=precision)[0]),
+                 (f"spikeosc{tag}", "probabilistic", run_p),
+                 (f"spikeosc{tag}, loop in Numba", "exact",
+                  _ours_in_numba(lif, 1e-3, "exact", precision=precision))]
     nengo_run, _, nengo_build = _nengo_network()
-    a, ap, an, b = [], [], [], []
+    walls = {k: [] for k in range(len(ours))}
+    b = []
     for _ in range(R):  # interleaved: each repeat of ours sits next to one of Nengo's
-        a.append(ours_lif(sim))
-        ap.append(ours_lif_p(sim))
-        an.append(ours_nb(sim))
+        for k, (_, _, run) in enumerate(ours):
+            walls[k].append(run(sim))
         b.append(nengo_run(sim))
     b2 = _brian2(brian2_modes, sim, R, log) if brian2_modes else {}
     for _ in range(R):
-        a.append(ours_lif(sim))
-        ap.append(ours_lif_p(sim))
-        an.append(ours_nb(sim))
-    ours_ex, ours_pr, nen = _med(a), _med(ap), _med(b)
+        for k, (_, _, run) in enumerate(ours):
+            walls[k].append(run(sim))
+    nen = _med(b)
     load = os.getloadavg()
-    rows.append(dict(engine="spikeosc", model="lif", dt_ms=1.0, decode="exact", us_per_sim_ms=ours_ex))
-    rows.append(dict(engine="spikeosc", model="lif", dt_ms=1.0, decode="probabilistic",
-                     us_per_sim_ms=ours_pr))
-    rows.append(dict(engine="spikeosc, loop in Numba", model="lif", dt_ms=1.0, decode="exact",
-                     us_per_sim_ms=_med(an)))
+    for k, (engine, decode, _) in enumerate(ours):
+        rows.append(dict(engine=engine, model="lif", dt_ms=1.0, decode=decode,
+                         us_per_sim_ms=_med(walls[k])))
+    ours_ex, ours_fast = rows[0]["us_per_sim_ms"], rows[3]["us_per_sim_ms"]
     rows.append(dict(engine="nengo.Simulator", model="lif", dt_ms=1.0, decode="float",
                      us_per_sim_ms=nen, build_s=nengo_build))
     for m, r in b2.items():
@@ -256,6 +262,7 @@ def bench_network(quick, log, brian2_modes):
         if "us_per_sim_ms" in r:
             r["real_time_factor"] = 1e3 / r["us_per_sim_ms"]
             r["ours_exact_speedup"] = r["us_per_sim_ms"] / ours_ex
+            r["ours_fast_speedup"] = r["us_per_sim_ms"] / ours_fast
     # the other neuron model and decoder modes, ours only
     qif = synthetic(NeurogridQIF())
     for dt in (5e-4, 1e-3):
@@ -474,13 +481,16 @@ def targets(res: dict) -> list[dict]:
         row("closed loop, neural QIF 256 (dt 0.5 ms, plant, full signal path) x real time / Nengo's "
             "network-only x real time", qif1["real_time_factor"] / nengo["real_time_factor"], ">= 10",
             lambda v: v >= 10)
-    if nengo:
-        row("network alone, 5 x 256 LIF dt 1 ms: nengo.Simulator time / ours", nengo["ours_exact_speedup"],
-            ">= 20", lambda v: v >= 20)
+    # the network rows for both runtime precisions, exact first (docs/precision.md)
+    for key, tag in (("ours_exact_speedup", "precision exact"), ("ours_fast_speedup", "precision fast")):
+        if nengo and key in nengo:
+            row(f"network alone, 5 x 256 LIF dt 1 ms: nengo.Simulator time / ours ({tag})",
+                nengo[key], ">= 20", lambda v: v >= 20)
     b2 = net.get(("brian2 cpp_standalone", "lif", "float"))
-    if b2:
-        row("network alone: Brian2 cpp_standalone time / ours", b2["ours_exact_speedup"], ">= 1.5",
-            lambda v: v >= 1.5)
+    for key, tag in (("ours_exact_speedup", "precision exact"), ("ours_fast_speedup", "precision fast")):
+        if b2 and key in b2:
+            row(f"network alone: Brian2 cpp_standalone time / ours ({tag})", b2[key], ">= 1.5",
+                lambda v: v >= 1.5)
     pv = [r for r in loop if "physics_only_ratio" in r]
     if pv:
         row("analytical closed loop time / MuJoCo alone (same plant, same torques)",

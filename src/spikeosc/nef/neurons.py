@@ -115,8 +115,20 @@ class NeuronModel:
     NENGO_DT: float  # a Simulator step the Nengo counterpart runs this model well at [s]
     NENGO_DT_NOTE: str  # why, for the exported script's header
 
+    # the runtime step's arithmetic: "exact" (bitwise the model's NEF kernel) and any faster
+    # variants the model offers with a stated tolerance (docs/precision.md)
+    PRECISIONS: tuple[str, ...] = ("exact",)
+
     def config(self) -> dict:
         return asdict(self)
+
+    def check_precision(self, precision: str, kernel_params: np.ndarray, dt: float) -> int:
+        """The runtime's code for `precision` (its index in `PRECISIONS`); ValueError if this
+        model has no such step or its bounds do not hold at dt."""
+        if precision not in self.PRECISIONS:
+            raise ValueError(f"precision {precision!r} is not available for the {self.name} neuron "
+                             f"(it has {', '.join(self.PRECISIONS)})")
+        return self.PRECISIONS.index(precision)
 
     def drive(self, es: np.ndarray, d: int) -> np.ndarray:
         """Drive u from the encoder projection e.s of a d-dim pool."""
@@ -269,6 +281,85 @@ def lif_step_fast(v, refr, J, tau_rc, tau_ref, decay, dt, spiked, idx):
     return count
 
 
+# Bounds of the fast LIF step's polynomials (see `lif_step_vec`): valid while dt <= tau_rc / 8.
+FAST_LIF_MAX_DT_OVER_TAU = 0.125
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _exp_short(x):
+    """exp(x) for -1/8 <= x <= 0: Taylor to degree 7, relative error < 1.7e-12
+    (x^8 / 8! / exp(x))."""
+    return 1.0 + x * (1.0 + x * (0.5 + x * (1.0 / 6.0 + x * (1.0 / 24.0 + x * (
+        1.0 / 120.0 + x * (1.0 / 720.0 + x * (1.0 / 5040.0)))))))
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _log_ratio(z):
+    """log((1 + z) / (1 - z)) = 2 atanh(z) for |z| <= tanh(1/16) = 0.0624: the series to z^9,
+    absolute error < 2 |z|^11 / 11 / (1 - z^2) < 1.1e-14."""
+    z2 = z * z
+    return 2.0 * z * (1.0 + z2 * (1.0 / 3.0 + z2 * (1.0 / 5.0 + z2 * (1.0 / 7.0 + z2 * (1.0 / 9.0)))))
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def lif_step_vec(v, refr, J, tau_rc, tau_ref, decay, inv_tau, dt, spiked, idx, list_spikes):
+    """The runtime's fast LIF step (precision "fast"): `lif_step`'s arithmetic in one branch-free
+    pass that LLVM vectorizes, libm's exp and log replaced by short polynomials; arguments as in
+    `lif_step_fast`, plus inv_tau = 1 / tau_rc and list_spikes (fill idx, or only count).
+    Needs dt <= tau_rc / 8 (`FAST_LIF_MAX_DT_OVER_TAU`, checked by `LIF.check_precision`).
+    Compiled with fused multiply-adds (fastmath "contract", nothing else: no reassociation, so
+    NaN and the selects keep their meaning); returns the number of spikes.
+
+    Per neuron, every branch computed and the result selected:
+      1. t = the non-refractory part of the step, clamp(dt - refr, 0, dt); refr -= dt (>= 0);
+      2. the decay over t: decay (exactly `lif_step_fast`'s) for a free neuron, else
+         exp(-t / tau_rc) by `_exp_short` (-t / tau_rc in [-1/8, 0]);
+      3. vn = J + (v - J) decay_t; a spike if vn >= 1;
+      4. the crossing: lif_step's t_after = t + tau_rc log((J - 1) / (J - v)) with the ratio
+         written (1 + z) / (1 - z), z = (v - 1) / (2 J - 1 - v), so one division and
+         `_log_ratio` (for a spike, log of the ratio lies in [-t / tau_rc, 0], |z| <=
+         tanh(1/16)); refr = max(tau_ref - max(t_after, 0), 0), v = 0;
+      5. otherwise v = max(vn, 0).
+    Then, with list_spikes, idx[:count] lists the spiking neurons in index order (the
+    probabilistic decoder's draws follow it).
+
+    Error against `lif_step_fast` (which is bitwise `lif_step`): the polynomials' bounds (exp
+    relative 1.7e-12, log absolute 1.1e-14, so spike times within 1.1e-14 tau_rc + 1.7e-12 t)
+    plus a few ulps of rounding (fused multiply-adds) per step. A spike moves to the neighbouring
+    step only when the exact crossing lies that close to a step boundary; docs/precision.md
+    gives the measured effect on real networks.
+    """
+    n = v.shape[0]
+    count = 0
+    for i in range(n):
+        r0 = refr[i]
+        vi = v[i]
+        Ji = J[i]
+        t = dt - r0
+        t = t if t < dt else dt
+        t = t if t > 0.0 else 0.0
+        rn = r0 - dt
+        rn = rn if rn > 0.0 else 0.0
+        e = decay[i] if r0 <= 0.0 else _exp_short(-t * inv_tau[i])
+        vn = Ji + (vi - Ji) * e
+        spk = vn >= 1.0
+        ta = t + tau_rc[i] * _log_ratio((vi - 1.0) / (2.0 * Ji - 1.0 - vi))
+        ta = ta if ta > 0.0 else 0.0
+        rs = tau_ref[i] - ta
+        rs = rs if rs > 0.0 else 0.0
+        vc = vn if vn >= 0.0 else 0.0
+        v[i] = 0.0 if spk else vc
+        refr[i] = rs if spk else rn
+        spiked[i] = 1.0 if spk else 0.0
+        count += 1 if spk else 0
+    if list_spikes:
+        k = 0
+        for i in range(n):  # branch-free compaction: idx[k] is overwritten until a spike keeps it
+            idx[k] = i
+            k += spiked[i] > 0.0
+    return count
+
+
 @njit(cache=True, inline="always")
 def _splitmix(z):
     z = z + np.uint64(0x9E3779B97F4A7C15)
@@ -319,6 +410,7 @@ class LIF(NeuronModel):
     name: str = "lif"
 
     KIND = 0
+    PRECISIONS = ("exact", "fast")  # fast: `lif_step_vec`
     STATE = ("v", "refr")  # voltage (threshold 1, reset 0) [1], refractory time left [s]
     KERNEL_PARAMS = ("tau_rc", "tau_ref")
     FEED = CURRENT
@@ -386,10 +478,19 @@ class LIF(NeuronModel):
         return {"v": rng.uniform(0.0, 1.0, size=n), "refr": np.zeros(n)}
 
     def step_constants(self, kernel_params: np.ndarray, dt: float) -> np.ndarray:
-        """(3, N) rows of `lif_step_fast`: tau_rc, tau_ref and the free-running decay exp(-dt/tau_rc)."""
+        """(4, N) rows of `lif_step_fast` / `lif_step_vec`: tau_rc, tau_ref, the free-running
+        decay exp(-dt/tau_rc), and 1/tau_rc (the fast step's)."""
         tau_rc, tau_ref = kernel_params[0], kernel_params[1]
         decay = _decay(float(dt), np.ascontiguousarray(tau_rc))
-        return np.ascontiguousarray(np.vstack([tau_rc, tau_ref, decay]))
+        return np.ascontiguousarray(np.vstack([tau_rc, tau_ref, decay, 1.0 / tau_rc]))
+
+    def check_precision(self, precision: str, kernel_params: np.ndarray, dt: float) -> int:
+        code = super().check_precision(precision, kernel_params, dt)
+        worst = float(dt / np.min(kernel_params[0]))
+        if precision == "fast" and worst > FAST_LIF_MAX_DT_OVER_TAU:
+            raise ValueError(f"precision 'fast' needs dt <= tau_rc / 8 (its polynomials' range); "
+                             f"dt / tau_rc = {worst:g}")
+        return code
 
     def measure(self, U, params, dt, n_settle, n_count, mode, seed, out) -> None:
         """Spike-count rates into out (P, N) at drives U (P, N); mode is unused (current feed)."""
@@ -813,10 +914,14 @@ def hold_drive(kind, D, b):
 
 
 @njit(inline="always")
-def runtime_step(kind, S, D, P, rng, b, dt, input_mode, row, idx):
-    """One neural step of robot b's neurons; spikes into row (N,), their indices into idx[:count];
-    returns count."""
+def runtime_step(kind, precision, S, D, P, rng, b, dt, input_mode, row, idx, list_spikes=True):
+    """One neural step of robot b's neurons; spikes into row (N,), their indices into idx[:count]
+    (a fast step may skip the list when list_spikes is False); returns count. precision: the
+    index in the model's `PRECISIONS` (0 exact)."""
     if kind == _LIF:
+        if precision == 1:
+            return lif_step_vec(S[0, b], S[1, b], D[0, b], P[0], P[1], P[2], P[3], dt, row, idx,
+                                list_spikes)
         return lif_step_fast(S[0, b], S[1, b], D[0, b], P[0], P[1], P[2], dt, row, idx)
     encode_step(D[1, b], D[2, b], S[4, b], S[5, b], rng[b], dt, input_mode, D[3, b], D[4, b])
     special = qif_block(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b],

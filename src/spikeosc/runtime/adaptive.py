@@ -194,7 +194,7 @@ def adaptive_period(kind, input_mode, dt, n_sub, x, lo, inv_half, enc, g, c, S, 
         hold_drive(kind, D, b)
         for m in range(n_sub):
             k = k0 + m
-            runtime_step(kind, S, D, P, rng, b, dt, input_mode, spiked[b], idx[b])
+            runtime_step(kind, 0, S, D, P, rng, b, dt, input_mode, spiked[b], idx[b])
             transport_push(ring[b], k, spiked[b], delays)
             transport_pop(ring[b], k, play[b])
             lowpass_step(act[b], play[b], a_filt, inv_dt)

@@ -138,6 +138,13 @@ class NeuralController:
         seeds the initial neuron states and every robot's random stream; same seed, same spikes.
     record : bool, default False
         keep the last control period's spikes, (B, n_sub, N), for a raster (`last_spikes`).
+    precision : "exact" | "fast", default "exact"
+        the neuron step's arithmetic (docs/precision.md). "exact" is bitwise the NEF module's
+        kernels (`lif_step`, `qif_step`), which tuning, tests and the pinned digests use; "fast"
+        (LIF only) is `spikeosc.nef.neurons.lif_step_vec`, a branch-free vectorized step with
+        polynomial exp/log (spike times within ~1e-12 of exact; needs dt <= tau_rc / 8), 2-3x
+        faster per neuron. Exact stays the default: a bit-exact run reproduces across machines'
+        pins and the fast path's gain is a benchmark's, not a reach's (the loop is MuJoCo-bound).
     parallel : bool, default False
         numba threads over robots (prange). Opt-in: on this shared 2-core machine, with other
         jobs holding the cores, threads made B = 100 2-5x slower than one thread; on idle cores
@@ -149,7 +156,8 @@ class NeuralController:
                  latency: float = transport.DEFAULT_LATENCY,
                  usb_period: float = transport.DEFAULT_USB_PERIOD,
                  filter_tau: float = DEFAULT_FILTER_TAU, input_mode: str = "deterministic",
-                 seed: int = 0, record: bool = False, parallel: bool = False):
+                 seed: int = 0, record: bool = False, parallel: bool = False,
+                 precision: str = "exact"):
         if not (isinstance(batch, (int, np.integer)) and batch >= 1):
             raise ControllerConfigError(f"batch = {batch!r}; expected an integer >= 1")
         if not (dt > 0 and math.isfinite(dt)):
@@ -182,6 +190,7 @@ class NeuralController:
         self.seed = int(seed)
         self.record = bool(record)
         self.parallel = bool(parallel)
+        self.precision = precision
         self._a_filt = a_filt
         self._build(compiled)
         self.reset()
@@ -243,6 +252,10 @@ class NeuralController:
         self._enc, self._g, self._c = np.ascontiguousarray(enc.T), g, c  # (dmax, N)
         kp = np.ascontiguousarray(np.hstack(kp_rows))
         self._P = self.model.step_constants(kp, self.dt)
+        try:
+            self._precision_code = self.model.check_precision(self.precision, kp, self.dt)
+        except ValueError as e:
+            raise ControllerConfigError(str(e)) from None
         self.table = decoding.build_table([np.asarray(pl.decoders, dtype=float) for pl in pools],
                                           self.decode_mode)
         self._stream_torque = np.array(stream_torque, dtype=np.int64)
@@ -306,14 +319,16 @@ class NeuralController:
             inputs=dict(u=self._u, in_idx=self._in_idx, in_dim=self._in_dim, lo=self._lo,
                         inv_half_span=self._inv_half, s=self._s, sat=self.saturation_counts,
                         nan=self.nan_counts, bad_steps=self.bad_input_steps),
-            neurons=dict(kind=type(self.model).KIND, input_mode=kernels.INPUT_CODE[self.input_mode],
+            neurons=dict(kind=type(self.model).KIND, precision=self._precision_code,
+                         input_mode=kernels.INPUT_CODE[self.input_mode],
                          dt=self.dt, n_sub=self.n_sub, enc=self._enc,
                          pool_start=np.array(self.pool_offsets, dtype=np.int64), g=self._g,
                          c=self._c, S=self._S, D=self._D, P=self._P, rng=self._enc_rng,
                          spiked=self._spiked, idx=self._idx, spike_count=self.spike_counts,
                          record=self.record, raster=self._raster),
             decoder=dict(mode=t.mode, neuron_pool=t.neuron_pool, stream_start=t.stream_start,
-                         n_out=t.n_out, weight=t.weight, mag=t.mag, rng=self._rng),
+                         n_out=t.n_out, weight=t.weight,
+                         weight_t=np.ascontiguousarray(t.weight.T), mag=t.mag, rng=self._rng),
             transport=dict(ring=self._ring, delays=self._delays, play=self._play),
             filter=dict(a=self._a_filt, xf=self._xf, scale=t.scale, target=self._stream_torque,
                         out=self._torque),

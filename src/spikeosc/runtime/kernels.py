@@ -18,8 +18,11 @@ in `NeuralController` that computes it.
 The neuron model is data too: ``neurons.kind`` selects the model's branch in
 `spikeosc.nef.neurons.hold_drive` / `runtime_step`, and ``S``, ``D``, ``P`` have the rows that
 model declares (`runtime_rows`, `FEED.n_drive`, `step_constants`), so one compiled kernel serves
-every model and caches to disk. Per-neuron constants (encoders, drive gains, model parameters)
-are shared by the B robots (one compiled file); per-robot state is (B, ...), batch first.
+every model and caches to disk. ``neurons.precision`` picks the step's arithmetic: 0 exact
+(bitwise the NEF kernels), 1 fast (LIF's vectorized step and, for exact and quantized weights,
+the dense decoder; docs/precision.md). Per-neuron constants (encoders, drive gains, model
+parameters) are shared by the B robots (one compiled file); per-robot state is (B, ...), batch
+first.
 
 Per robot and control period:
   1. scale the pool inputs to [-1, 1]; a NaN keeps the last valid scaled value (the pool centre
@@ -51,7 +54,7 @@ from numba import types
 from numba.experimental import jitclass
 
 from spikeosc.nef.neurons import hold_drive, runtime_step
-from spikeosc.signal.decoding import decode_listed
+from spikeosc.signal.decoding import PROBABILISTIC, decode_dense, decode_listed
 from spikeosc.signal.filters import lowpass_step
 from spikeosc.signal.transport import transport_pop, transport_push
 
@@ -78,6 +81,7 @@ LAYOUT = {
     ),
     "neurons": (
         ("kind", _int),          # the neuron model's KIND (spikeosc.nef.neurons)
+        ("precision", _int),     # index in the model's PRECISIONS: 0 exact (docs/precision.md)
         ("input_mode", _int),    # encoder FPGA spike generation, INPUT_CODE
         ("dt", _float),          # neural step [s]
         ("n_sub", _int),         # neural steps per control period
@@ -101,6 +105,7 @@ LAYOUT = {
         ("stream_start", _i1),   # (P,) first stream of each pool
         ("n_out", _i1),          # (P,) streams of each pool
         ("weight", _f2),         # (N, max n_out) weight per spike
+        ("weight_t", _f2),       # (max n_out, N) weight transposed (the fast path's dense decode)
         ("mag", _i2),            # (N, max n_out) 8-bit magnitudes (probabilistic)
         ("rng", _u1),            # (B,) splitmix64 streams
     ),
@@ -199,20 +204,25 @@ def scale_inputs(u, b, in_idx, in_dim, lo, inv_half_span, s, sat, nan):
 
 @numba.njit(inline="always")
 def _drive(sb, in_dim, encT, pool_start, g, c, drv):
-    """drv_i = g_i (e_i . s_pool(i)) + c_i; encoders stored (dmax, N) so the loop is unit-stride."""
+    """drv_i = g_i (e_i . s_pool(i)) + c_i; encoders stored (dmax, N) so the loop is unit-stride.
+
+    Each pool's loop runs over slices indexed from 0: an index that numba cannot prove
+    non-negative (range(i0, i1) with i0 read from an array) gets a wraparound check per access,
+    which kept LLVM from vectorizing the loop (2.4 us of a 5 x 256 LIF period, now ~0.5)."""
     for p in range(pool_start.shape[0] - 1):
         i0, i1 = pool_start[p], pool_start[p + 1]
+        gp, cp, dp = g[i0:i1], c[i0:i1], drv[i0:i1]
         if in_dim[p] == 3:
-            e0, e1, e2 = encT[0], encT[1], encT[2]
+            e0, e1, e2 = encT[0, i0:i1], encT[1, i0:i1], encT[2, i0:i1]
             s0, s1, s2 = sb[p, 0], sb[p, 1], sb[p, 2]
-            for n in range(i0, i1):
-                drv[n] = g[n] * (e0[n] * s0 + e1[n] * s1 + e2[n] * s2) + c[n]
+            for n in range(i1 - i0):
+                dp[n] = gp[n] * (e0[n] * s0 + e1[n] * s1 + e2[n] * s2) + cp[n]
         else:
-            for n in range(i0, i1):
+            for n in range(i1 - i0):
                 acc = 0.0
                 for k in range(in_dim[p]):
-                    acc += encT[k, n] * sb[p, k]
-                drv[n] = g[n] * acc + c[n]
+                    acc += encT[k, i0 + n] * sb[p, k]
+                dp[n] = gp[n] * acc + cp[n]
 
 
 @numba.njit(inline="always")
@@ -246,9 +256,12 @@ def period_of_groups(b, inp, neu, dec, tr, fl, gr, k0):
     idx = neu.idx[b]  # who spiked this step, for the decoder (kept, so its address is fixed)
     pb = tr.play[b]
     raster = neu.raster
+    # the fast path decodes exact and quantized weights as one dense product, without a spike list
+    dense = neu.precision != 0 and dec.mode != PROBABILISTIC
     for m in range(neu.n_sub):
         k = k0 + m
-        cnt = runtime_step(neu.kind, neu.S, neu.D, neu.P, neu.rng, b, dt, neu.input_mode, row, idx)
+        cnt = runtime_step(neu.kind, neu.precision, neu.S, neu.D, neu.P, neu.rng, b, dt,
+                           neu.input_mode, row, idx, not dense)
         neu.spike_count[b] += cnt
         if neu.record:
             for i in range(row.shape[0]):
@@ -256,8 +269,11 @@ def period_of_groups(b, inp, neu, dec, tr, fl, gr, k0):
         for j in range(pb.shape[0]):
             pb[j] = 0.0
         if cnt > 0:
-            decode_listed(row, idx, cnt, dec.mode, dec.neuron_pool, dec.stream_start, dec.n_out,
-                          dec.weight, dec.mag, dec.rng, b, pb)
+            if dense:
+                decode_dense(row, dec.weight_t, neu.pool_start, dec.stream_start, dec.n_out, pb)
+            else:
+                decode_listed(row, idx, cnt, dec.mode, dec.neuron_pool, dec.stream_start,
+                              dec.n_out, dec.weight, dec.mag, dec.rng, b, pb)
         transport_push(tr.ring[b], k, pb, tr.delays)
         transport_pop(tr.ring[b], k, pb)
         lowpass_step(fl.xf[b], pb, fl.a, inv_dt)

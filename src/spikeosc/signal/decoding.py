@@ -181,6 +181,27 @@ def decode_listed(spiked, idx, count, mode, neuron_pool, stream_start, n_out, we
                 out[j0 + k] += c * weight[i, k]
 
 
+@numba.njit(nogil=True, fastmath={"reassoc", "contract"})
+def decode_dense(spiked, weight_t, pool_start, stream_start, n_out, out):
+    """Exact and quantized modes as one dense product: out[j0 + k] += sum over pool p's neurons
+    of spiked[i] weight_t[k, i] (weight_t: the table's weight transposed, (K, N_total)).
+
+    The fast runtime path's decoder (docs/precision.md): no spike list is needed, and with the
+    sum's reassociation allowed it vectorizes. The same sum as `decode_listed` in another order,
+    so it differs from it by rounding only (relative ~1e-16 per step). The probabilistic mode
+    draws per spike in index order and has no dense form."""
+    for p in range(n_out.shape[0]):
+        i0, i1 = pool_start[p], pool_start[p + 1]
+        sp = spiked[i0:i1]
+        j0 = stream_start[p]
+        for k in range(n_out[p]):
+            w = weight_t[k, i0:i1]
+            acc = 0.0
+            for i in range(i1 - i0):
+                acc += sp[i] * w[i]
+            out[j0 + k] += acc
+
+
 @numba.njit
 def decode_batch(spiked, table_mode, neuron_pool, stream_start, n_out, weight, mag, rng, out):
     """decode_spikes for each robot of a (B, N_total) spike array into out (B, M); for tests."""
