@@ -336,6 +336,7 @@ class NeuralController:
                        signal_to=np.arange(n_in, n_in + n_sig, dtype=np.int64)),
         ))
         self._net = kernels.Net(self.network, 0, self.parallel)
+        self._run_period = kernels.period_entry(self._net)
 
     @property
     def transport_step(self) -> int:
@@ -353,19 +354,21 @@ class NeuralController:
     # ------------------------------------------------------------------------------ step
     def __call__(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Torques (B, n) after one control period with measured q (B, n) and desired f (B, 3)."""
-        # float64 arrays of the right shapes go straight to the kernel: at 5 x 256 LIF neurons the
-        # checks below cost ~10 % of a control period
+        # C-contiguous float64 arrays of the right shapes go straight to the compiled entry
+        # (`kernels.period_entry`, which trusts their type): at 5 x 256 LIF neurons the checks
+        # below cost ~10 % of a control period
         if not (type(q) is np.ndarray and type(f) is np.ndarray and q.dtype is _F64
-                and f.dtype is _F64 and q.shape == self._q_shape and f.shape == self._f_shape):
+                and f.dtype is _F64 and q.shape == self._q_shape and f.shape == self._f_shape
+                and q.flags.c_contiguous and f.flags.c_contiguous):
             q, f = self._checked_inputs(q, f)
-        kernels.run_period(self._net, q, f)
+        self._run_period(self._net, q, f)
         self._k += self.n_sub
         self.steps += 1
         return self._torque_out.copy()
 
     def _checked_inputs(self, q, f) -> tuple[np.ndarray, np.ndarray]:
-        q = np.asarray(q, dtype=np.float64)
-        f = np.asarray(f, dtype=np.float64)
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        f = np.ascontiguousarray(f, dtype=np.float64)
         if q.ndim == 1:
             q = q[None]
         if f.ndim == 1:

@@ -326,3 +326,14 @@ def run_period(n, q, f):
     else:
         control_period_serial(net, n.k)
     n.k += net.neurons.n_sub
+
+
+_QF_TYPE = numba.float64[:, ::1]
+
+
+def period_entry(n: Net):
+    """`run_period` compiled for n's type and C-contiguous float64 (B, .) inputs, as a callable
+    that skips the dispatcher's matching of argument types to compiled versions: ~1 us of the
+    ~1.4 us a Python call to run_period costs (measured at 5 x 256 LIF). The caller passes only
+    arrays of that type (NeuralController.__call__ checks dtype, shape and contiguity)."""
+    return run_period.compile((numba.typeof(n), _QF_TYPE, _QF_TYPE))
