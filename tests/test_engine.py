@@ -224,3 +224,73 @@ def test_physics_vs_loop_times_both_sides(neurobot):
     # the loop steps the same physics and more, and it is not slower than the Python loop's
     # ~100 us per step of host overhead (a 2-core machine under load gives noisy medians)
     assert 1.0 < r["ratio"] < 20.0
+
+
+def _parallel_vs_serial(make_episode):
+    """The same episode with the robots on Numba's threads and on one; (parallel, serial) logs."""
+    out = []
+    for parallel in (True, False):
+        ep = make_episode()
+        out.append((engine.run(ep, backend="compiled", parallel=parallel), ep))
+    return out
+
+
+@pytest.mark.parametrize("model", [LIF(), NeurogridQIF()], ids=["lif", "qif"])
+def test_robots_on_threads_give_the_serial_run_bit_for_bit(neurobot, model):
+    """Every robot's arithmetic and random streams are its own, so threads change nothing."""
+    comp = make_compiled(model, n=64)
+    ctrls, rasters = [], []
+
+    def episode():
+        ctrl = NeuralController(comp, batch=5, seed=4, record=True)
+        rasters.append(SpikeRaster(ctrl, 10, 60))
+        ctrls.append(ctrl)
+        q0 = Q0 + np.deg2rad(np.arange(5.0))[:, None]  # five different robots
+        return Episode(Plant(neurobot, FAULTY, batch=5), ctrl, TaskPD(Gains()), 0.2, q0,
+                       target=_ramp(neurobot.fk(np.zeros(3))), reference=AnalyticalController(neurobot),
+                       recorders=[rasters[-1]])
+
+    (a, ea), (b, eb) = _parallel_vs_serial(episode)
+    for key in (*LOG_KEYS, "tau_ref"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    _assert_same_pd(ea.pd, eb.pd)
+    np.testing.assert_array_equal(ctrls[0]._S, ctrls[1]._S)
+    np.testing.assert_array_equal(ctrls[0].spike_counts, ctrls[1].spike_counts)
+    np.testing.assert_array_equal(rasters[0].out, rasters[1].out)
+    assert a["sensor_faults"].sum() > 0 and rasters[0].out.sum() > 0
+    assert not np.array_equal(a["q"][:, 0], a["q"][:, 1])  # the robots differ
+
+
+def test_fr3_on_threads_with_host_terms_gives_the_serial_run(neurobot):
+    robot = RobotModel.builtin("fr3")
+    prof = robot_profile(robot)
+    home = np.asarray(prof.home)
+    cfg = replace(prof.plant, sensor_fault_rate=0.01, fault_seed=2)
+
+    def episode():
+        terms = [PostureTask(robot, prof.posture), TaskDamping(robot, prof.gains.kv)]
+        q0 = home + 0.02 * np.arange(3)[:, None]
+        return Episode(Plant(robot, cfg, batch=3), AnalyticalController(robot),
+                       TaskPD(replace(prof.gains, kv=(0.0, 0.0, 0.0))), 0.1, q0,
+                       target=_ramp(robot.fk(home), T=0.1), host=terms)
+
+    (a, _), (b, _) = _parallel_vs_serial(episode)
+    for key in (*LOG_KEYS, "tau_ctrl"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_exact_coordinate_maps_give_blas_bits():
+    """The compiled host multiplies by Ainv in order instead of through BLAS only where that
+    cannot change a bit: entries in {-1, 0, 1}, at most two nonzero per row and column."""
+    from spikeosc.engine.compiled import exact_map
+
+    neurobot_inv = np.linalg.inv(RobotModel.builtin("neurobot").A)
+    assert exact_map(np.eye(7)) and exact_map(neurobot_inv)
+    assert not exact_map(np.array([[1.0, 0.5], [0.0, 1.0]]))  # a gear ratio
+    assert not exact_map(np.array([[1.0, 1.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))  # three terms
+    rng = np.random.default_rng(0)
+    for M in (neurobot_inv, neurobot_inv.T):
+        for _ in range(2000):
+            v = rng.normal(size=3) * 10.0 ** rng.integers(-8, 4)
+            mine = np.array([sum((M[i, j] * v[j] for j in range(3)), 0.0) for i in range(3)])
+            np.testing.assert_array_equal(mine, M @ v)

@@ -83,9 +83,11 @@ def backend_for(episode: Episode) -> tuple[str, str]:
 
 
 def run(episode: Episode, backend: str = "auto", on_progress: Callable[[int, int], None] | None = None,
-        progress_every: int = 500) -> dict[str, np.ndarray]:
+        progress_every: int = 500, parallel: bool | None = None) -> dict[str, np.ndarray]:
     """Run the episode; returns its log with log["backend"] (and log["python_because"] when
-    "auto" chose Python). on_progress(k, steps) is called every `progress_every` steps."""
+    "auto" chose Python). on_progress(k, steps) is called every `progress_every` steps.
+    parallel (compiled backend): the robots on Numba's threads; None picks by the batch size
+    (`compiled.run`); the log is the same bit for bit either way."""
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r}; expected one of {', '.join(BACKENDS)}")
     why = ""
@@ -94,7 +96,8 @@ def run(episode: Episode, backend: str = "auto", on_progress: Callable[[int, int
     if backend == "compiled":
         from spikeosc.engine import compiled
 
-        log = compiled.run(episode, on_progress=on_progress, progress_every=progress_every)
+        log = compiled.run(episode, on_progress=on_progress, progress_every=progress_every,
+                           parallel=parallel)
     else:
         log = _run_python(episode, on_progress, progress_every)
     log["backend"] = np.array(backend)

@@ -5,8 +5,15 @@ arithmetic. Here the same steps run in Numba and MuJoCo's C functions are called
 compiled code (`spikeosc.engine.mujoco_c`), so nothing returns to Python until a chunk ends
 (`progress_every` steps; the progress callback runs between chunks).
 
-The robots run one after another on one thread (threads over robots would need every
-component's named tuple flat: a Numba parfor does not take nested ones into its threads).
+Robots on threads (`run(parallel=...)`, default from PARALLEL_MIN_B robots): steps 2 and 4
+below run as a Numba parfor over robots (`_control_parallel`, `_plant_parallel`), the other
+steps stay serial, so a stop happens at the same step for all robots as on one thread. A
+parfor takes only flat named tuples into its threads, so what the robot loop reads is flat: a
+controller as six slots (a network's six groups, or one named tuple and five Off), the host
+terms as MAX_TERMS slots, per-robot scratch (`Scratch`) and one host MjData per robot. Each
+robot's step is a called function, not inlined into the parfor (inlined, its writes were
+lost). Every robot's arithmetic and random streams are its own, so the log is the same bit for
+bit on threads or on one (tests/test_engine.py).
 
 Each component of the episode gives this backend a named tuple (`compiled_params()`, or the
 neural controller's `network`, a `kernels.Network`), and the compiled loop picks the law for it
@@ -55,8 +62,8 @@ def _tuple(name: str, fields: str) -> type:
 
 
 # The episode as data, a few named groups (fields documented where they are filled, `_groups`).
-Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr act A AT Ainv AinvT site nv nq nu "
-                  "gear substeps want_g want_m")
+Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr act A AT Ainv AinvT exact site nv "
+                  "nq nu gear substeps want_g want_m")
 PlantParams = _tuple("PlantParams", "limit_on limit motor_on tau_lin friction_on any_delta delta "
                                     "v_scale quantize_on res filter_on alpha period fault_on fault_u")
 Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref")
@@ -64,8 +71,10 @@ Guard = _tuple("Guard", "lo hi max_speed max_error max_fault_run")
 State = _tuple("State", "qm qd qd_est q_prev q_true qd_true last_q last_qd run faults readings "
                         "clipped clip_comp x ctrl_time counts stop")
 Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref")
+Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3")  # per robot
 Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
 
+MAX_TERMS = 3  # host-term slots: PostureTask and TaskDamping, and one more of either kind
 # stop codes (State.stop = [step, code, robot, coordinate])
 BLIND, BAD_COMMAND, BAD_STATE = 1, 2, 3
 # State.counts: controller calls, plant steps
@@ -73,28 +82,32 @@ CALLS, PLANT_STEPS = 0, 1
 
 
 # ------------------------------------------------------------------ component laws, by kind
-def controller_torque(ctrl, b, k_net, q, f, J, G, out):
-    """Robot b's controller torque (n,) into out (resolved at compile time by ctrl's class)."""
+# A controller travels as six slots: a neural controller's six network groups (kernels.Network
+# unpacked), or its one named tuple and five Off. A parfor takes flat named tuples into its
+# threads, not nested ones (a Network is a tuple of tuples), so nothing the robots' parallel
+# loop reads is nested: controllers as slots, host terms as MAX_TERMS slots.
+def controller_torque(c, b, k_net, q, f, J, G, out):
+    """Robot b's controller torque (n,) into out; c: the controller's six slots (resolved at
+    compile time by the class of c[0])."""
 
 
 @overload(controller_torque)
-def _controller_torque(ctrl, b, k_net, q, f, J, G, out):
-    cls = getattr(ctrl, "instance_class", None)
-    if cls is kernels.Network:
-        def neural(ctrl, b, k_net, q, f, J, G, out):
-            kernels.set_robot_inputs(ctrl.inputs.u, b, q, f)
-            kernels.period_of_groups(b, ctrl.inputs, ctrl.neurons, ctrl.decoder, ctrl.transport,
-                                     ctrl.filter, ctrl.graph, k_net)
-            o = ctrl.filter.out
+def _controller_torque(c, b, k_net, q, f, J, G, out):
+    cls = getattr(c[0], "instance_class", None)
+    if cls is kernels.Inputs:
+        def neural(c, b, k_net, q, f, J, G, out):
+            kernels.set_robot_inputs(c[0].u, b, q, f)
+            kernels.period_of_groups(b, c[0], c[1], c[2], c[3], c[4], c[5], k_net)
+            o = c[4].out
             for i in range(out.shape[0]):
                 out[i] = o[b, i]
         return neural
     if cls is AnalyticalParams:
-        def analytical(ctrl, b, k_net, q, f, J, G, out):
+        def analytical(c, b, k_net, q, f, J, G, out):
             analytical_torque(J, G, f, out)
         return analytical
     if cls is Off:
-        return lambda ctrl, b, k_net, q, f, J, G, out: None
+        return lambda c, b, k_net, q, f, J, G, out: None
     return None
 
 
@@ -128,7 +141,7 @@ def _record(rec, k, ctrl):
     if cls is RasterParams:
         def raster(rec, k, ctrl):
             if rec.k0 <= k < rec.k1:
-                src = ctrl.neurons.raster
+                src = ctrl[1].raster  # the network's neurons group
                 dst = rec.out[k - rec.k0]
                 for s in range(dst.shape[0]):
                     for i in range(dst.shape[1]):
@@ -143,23 +156,33 @@ def _record(rec, k, ctrl):
 def _unrolled(name: str, head: str, body: str, count: int):
     """A function `name(seq, <head>)` that runs `body` for seq[0], seq[1], ... in order (the
     component tuples are heterogeneous, one named-tuple type per kind, so the loop over them is
-    written out per length at compile time; `{i}` in body is the index)."""
-    lines = [f"def {name}(seq, {head}):"] + [body.format(i=i) for i in range(count)] + ["    return None"]
+    written out per length at compile time; `{i}` in body is the index, `{first}` whether it is
+    the first one written)."""
+    lines = [f"def {name}(seq, {head}):"]
+    for j, i in enumerate(count):
+        lines.append(body.format(i=i, first=j == 0))
+    lines.append("    return None")
     scope = {"host_torque": host_torque, "record": record}
     exec("\n".join(lines), scope)
     return scope[name]
 
 
+def _present(seq) -> list[int]:
+    """The indices of seq's members that are not Off (the empty slots), at compile time."""
+    return [i for i, t in enumerate(seq.types) if getattr(t, "instance_class", None) is not Off]
+
+
 def host_sum(seq, J, M, q, qd, f, td, acc):
-    """acc = the sum of the host terms' torques (seq), in the episode's order (as run_loop's)."""
+    """acc = the sum of the host terms' torques (seq, Off slots skipped), in the episode's order
+    (as run_loop's); acc is left alone without terms."""
 
 
 @overload(host_sum)
 def _host_sum(seq, J, M, q, qd, f, td, acc):
     body = ("    host_torque(seq[{i}], J, M, q, qd, f, td)\n"
             "    for j in range(acc.shape[0]):\n"
-            "        acc[j] = td[j] if {i} == 0 else acc[j] + td[j]")
-    return _unrolled("host_sum", "J, M, q, qd, f, td, acc", body, len(seq))
+            "        acc[j] = td[j] if {first} else acc[j] + td[j]")
+    return _unrolled("host_sum", "J, M, q, qd, f, td, acc", body, _present(seq))
 
 
 def record_all(seq, k, ctrl):
@@ -168,20 +191,36 @@ def record_all(seq, k, ctrl):
 
 @overload(record_all)
 def _record_all(seq, k, ctrl):
-    return _unrolled("record_all", "k, ctrl", "    record(seq[{i}], k, ctrl)", len(seq))
+    return _unrolled("record_all", "k, ctrl", "    record(seq[{i}], k, ctrl)", _present(seq))
 
 
 # ------------------------------------------------------------------ the loop
 @numba.njit(inline="always")
-def _host(mj, q, x, J, G, M, jacp, full, bias):
-    """x, J (and Gamma_g, M) at measured q, as RobotModel.task_terms / mass_matrix compute them."""
+def _map(M, v, out, exact):
+    """out = M v. exact (`exact_map`): in order, the same bits as BLAS's product, which RobotModel's
+    NumPy uses (each output sums at most two exact +-1 terms, so no order or FMA can differ), at a
+    tenth of a BLAS call's cost; otherwise through BLAS (np.dot) as RobotModel does."""
+    if exact:
+        for i in range(M.shape[0]):
+            acc = 0.0
+            for j in range(M.shape[1]):
+                acc += M[i, j] * v[j]
+            out[i] = acc
+    else:
+        out[:] = np.dot(M, v)
+
+
+@numba.njit(inline="always")
+def _host(mj, hb, q, x, J, G, M, jacp, full, bias, sc):
+    """x, J (and Gamma_g, M) at measured q, as RobotModel.task_terms / mass_matrix compute them,
+    on host scratch data hb (row of mj.host); sc: (n,) scratch."""
     n = mj.qpos_adr.shape[0]
-    h = mj.host[0]
+    h = mj.host[hb]
     hp = C.f64(h[C.QPOS], mj.nq)
     hv = C.f64(h[C.QVEL], mj.nv)
-    qpos = np.dot(mj.Ainv, q)
+    _map(mj.Ainv, q, sc, mj.exact)
     for i in range(n):
-        hp[mj.qpos_adr[i]] = qpos[i]
+        hp[mj.qpos_adr[i]] = sc[i]
     for i in range(mj.nv):
         hv[i] = 0.0
     C.call_md(mj.fn[C.KIN], mj.m_host, h[C.DATA])
@@ -190,18 +229,24 @@ def _host(mj, q, x, J, G, M, jacp, full, bias):
     xs = C.f64(h[C.XPOS] + 24 * mj.site, 3)
     for i in range(3):
         x[i] = xs[i]
-    Jd = np.empty((3, n))
-    for r in range(3):
-        for i in range(n):
-            Jd[r, i] = jacp[r * mj.nv + mj.dof_adr[i]]
-    J[:, :] = np.dot(Jd, mj.Ainv)
-    if mj.want_g:
-        C.call_md(mj.fn[C.COMVEL], mj.m_host, h[C.DATA])
+    if mj.exact:  # J = jacp[:, dof_adr] Ainv, row by row (rows of J: Ainv^T jacp_row)
+        for r in range(3):
+            for c in range(n):
+                acc = 0.0
+                for i in range(n):
+                    acc += jacp[r * mj.nv + mj.dof_adr[i]] * mj.Ainv[i, c]
+                J[r, c] = acc
+    else:
+        Jd = np.empty((3, n))
+        for r in range(3):
+            for i in range(n):
+                Jd[r, i] = jacp[r * mj.nv + mj.dof_adr[i]]
+        J[:, :] = np.dot(Jd, mj.Ainv)
+    if mj.want_g:  # (cvel and cdof_dot are zero on host data, mj_comVel ran once: `_host_data`)
         C.call_rne(mj.fn[C.RNE], mj.m_host, h[C.DATA], bias.ctypes.data)
-        bd = np.empty(n)
         for i in range(n):
-            bd[i] = bias[mj.dof_adr[i]]
-        G[:] = np.dot(mj.AinvT, bd)
+            sc[i] = bias[mj.dof_adr[i]]
+        _map(mj.AinvT, sc, G, mj.exact)
     if mj.want_m:
         C.call_md(mj.fn[C.TENDON], mj.m_host, h[C.DATA])
         C.call_md(mj.fn[C.MAKEM], mj.m_host, h[C.DATA])
@@ -214,43 +259,82 @@ def _host(mj, q, x, J, G, M, jacp, full, bias):
 
 
 @numba.njit(inline="always")
-def _site_x(mj, q, out):
+def _site_x(mj, hb, q, out, sc):
     """The end effector's position at coordinates q (RobotModel.fk): the log's true x."""
-    h = mj.host[0]
+    h = mj.host[hb]
     hp = C.f64(h[C.QPOS], mj.nq)
-    qpos = np.dot(mj.Ainv, q)
-    for i in range(qpos.shape[0]):
-        hp[mj.qpos_adr[i]] = qpos[i]
+    _map(mj.Ainv, q, sc, mj.exact)
+    for i in range(sc.shape[0]):
+        hp[mj.qpos_adr[i]] = sc[i]
     C.call_md(mj.fn[C.KIN], mj.m_host, h[C.DATA])
     xs = C.f64(h[C.XPOS] + 24 * mj.site, 3)
     for i in range(3):
         out[i] = xs[i]
 
 
-@numba.njit(inline="always")
-def _plant_step(mj, pl, st, k, b, tau, td):
-    """Plant.step for robot b, then Plant._measure (with the pre-drawn sensor faults of step k)."""
+@numba.njit(cache=True, nogil=True)  # a call, not inlined: a parfor body must not see its writes (they were lost)
+def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
+    """Step 2 for robot b: host kinematics, f*, the controller (timed), host terms, reference, log.
+    Touches only robot b's rows (and its host scratch data), so robots may run on threads."""
+    n = st.qm.shape[1]
+    hb = np.int64(b) if mj.host.shape[0] > 1 else np.int64(0)  # typed: a prange index may be unsigned
+    J, G, M, xb, part, acc, td, v = sc.J[b], sc.G[b], sc.M[b], sc.x[b], sc.part[b], sc.acc[b], sc.td[b], sc.v[b]
+    _host(mj, hb, st.qm[b], xb, J, G, M, sc.jacp[b], sc.full[b], sc.bias[b], v)
+    for i in range(3):
+        st.x[b, i] = xb[i]
+    fb = log.f[k, b]
+    mask = task_force(xb, J, st.qd[b], task.x_des[k], sc.zero3, task.kp, task.kv,
+                      task.force_limit, sc.xdot[b], fb)
+    if mask:
+        st.clipped[b] += 1
+        for i in range(3):
+            if mask >> i & 1:
+                st.clip_comp[b, i] += 1
+    t_start = C.now(mj.fn, sc.ts[b])
+    controller_torque(c, b, k_net, st.qm[b], fb, J, G, part)
+    st.ctrl_time[b] += C.now(mj.fn, sc.ts[b]) - t_start
+    if task.has_terms:
+        for i in range(n):
+            log.tau_ctrl[k, b, i] = part[i]
+            acc[i] = 0.0
+        host_sum((t0, t1, t2), J, M, st.qm[b], st.qd[b], fb, td, acc)
+        for i in range(n):
+            part[i] = part[i] + acc[i]
+    for i in range(n):
+        sc.tau[b, i] = part[i]
+        log.tau[k, b, i] = part[i]
+        log.q_meas[k, b, i] = st.qm[b, i]
+    for i in range(n):
+        log.q[k, b, i] = st.q_true[b, i]
+    _site_x(mj, hb, log.q[k, b], log.x[k, b], v)
+    if task.has_ref:
+        controller_torque((ref,), b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
+
+
+@numba.njit(cache=True, nogil=True)  # a call, not inlined: a parfor body must not see its writes (they were lost)
+def _plant_step(mj, pl, st, k, b, tau, td, v):
+    """Plant.step for robot b, then Plant._measure (with the pre-drawn sensor faults of step k);
+    td, v: (n,) scratch. Touches only robot b's rows and MjData."""
     n = mj.qpos_adr.shape[0]
     p = mj.plant[b]
     physics.delivered_torque(tau, pl.limit_on, pl.limit, pl.motor_on, pl.tau_lin, td)
     qf = C.f64(p[C.QFRC], mj.nv)
     pv = C.f64(p[C.QVEL], mj.nv)
-    tq = np.zeros(n)
     if mj.nu > 0:
         c = C.f64(p[C.CTRL], mj.nu)
         for i in range(n):
             c[mj.act[i]] = td[i] / mj.gear[i]
     else:
-        tq = physics.joint_force(mj.AT, td)
+        physics.matvec(mj.AT, td, v)  # physics.joint_force, into scratch
         for i in range(n):
-            qf[mj.dof_adr[i]] = tq[i]
+            qf[mj.dof_adr[i]] = v[i]
     if pl.friction_on and pl.any_delta:
         vd = np.empty(n)
         for i in range(n):
             vd[i] = pv[mj.dof_adr[i]]
         extra = physics.asymmetric_friction(mj.A, mj.AT, vd, pl.delta, pl.v_scale)
         for i in range(n):
-            qf[mj.dof_adr[i]] = extra[i] if mj.nu > 0 else tq[i] + extra[i]
+            qf[mj.dof_adr[i]] = extra[i] if mj.nu > 0 else v[i] + extra[i]
     for s in range(mj.substeps):
         C.call_md(mj.fn[C.STEP], mj.m_plant, p[C.DATA])
     # the true state (Plant.q, Plant.qdot): sensed now, read by the guard and the next step's log
@@ -266,6 +350,20 @@ def _plant_step(mj, pl, st, k, b, tau, td):
             if pl.fault_u[k, b, i] < 0.0:  # pre-drawn: negative marks a fault
                 st.qm[b, i] = np.nan
                 st.qd[b, i] = np.nan
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _control_parallel(k, k_net, mj, task, st, log, sc, c0, c1, c2, c3, c4, c5, ref, t0, t1, t2):
+    # every argument a flat named tuple (what a parfor takes into its threads); the slots are
+    # tupled again inside each robot's iteration
+    for b in numba.prange(st.qm.shape[0]):
+        _control_robot(b, k, k_net, mj, task, st, log, sc, (c0, c1, c2, c3, c4, c5), ref, t0, t1, t2)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _plant_parallel(mj, pl, st, k, sc):
+    for b in numba.prange(st.qm.shape[0]):
+        _plant_step(mj, pl, st, k, b, sc.tau[b], sc.td[b], sc.v[b])
 
 
 @numba.njit(inline="always")
@@ -292,24 +390,11 @@ def _state_bad(mj, guard, st, x_des_k):
 
 
 @numba.njit(cache=True, nogil=True)
-def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, recs):
+def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref, t, recs):
     """Control steps k_begin..k_end-1 of the episode; returns the next step to run (k_end, or
-    the step after a stop, with State.stop filled)."""
+    the step after a stop, with State.stop filled). c: the controller's six slots, t: the host
+    terms' MAX_TERMS slots; parallel: steps 2 and 4 with the robots on Numba's threads."""
     B, n = st.qm.shape
-    J = np.empty((3, n))
-    G = np.zeros(n)
-    M = np.zeros((n, n))
-    jacp = np.empty(3 * mj.nv)
-    full = np.empty((mj.nv, mj.nv))
-    bias = np.empty(mj.nv)
-    xb = np.empty(3)
-    tau = np.empty((B, n))
-    part = np.empty(n)
-    acc = np.empty(n)
-    td = np.empty(n)
-    ts = np.zeros(2, dtype=np.int64)
-    xdot = np.empty(3)
-    zero3 = np.zeros(3)
     for k in range(k_begin, k_end):
         worst = physics.screen_readings(st.qm, st.qd, st.last_q, st.last_qd, st.run, st.faults,
                                         st.readings)
@@ -317,46 +402,24 @@ def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, ctrl, ref, terms, re
             st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k, BLIND, worst // n, worst % n
             return k
         k_net = task.k_net0 + k * task.n_sub
-        for b in range(B):
-            _host(mj, st.qm[b], xb, J, G, M, jacp, full, bias)
-            for i in range(3):
-                st.x[b, i] = xb[i]
-            fb = log.f[k, b]
-            mask = task_force(xb, J, st.qd[b], task.x_des[k], zero3, task.kp, task.kv,
-                              task.force_limit, xdot, fb)
-            if mask:
-                st.clipped[b] += 1
-                for i in range(3):
-                    if mask >> i & 1:
-                        st.clip_comp[b, i] += 1
-            t0 = C.now(mj.fn, ts)
-            controller_torque(ctrl, b, k_net, st.qm[b], fb, J, G, part)
-            st.ctrl_time[0] += C.now(mj.fn, ts) - t0
-            if task.has_terms:
-                for i in range(n):
-                    log.tau_ctrl[k, b, i] = part[i]
-                    acc[i] = 0.0
-                host_sum(terms, J, M, st.qm[b], st.qd[b], fb, td, acc)
-                for i in range(n):
-                    part[i] = part[i] + acc[i]
-            for i in range(n):
-                tau[b, i] = part[i]
-                log.tau[k, b, i] = part[i]
-                log.q_meas[k, b, i] = st.qm[b, i]
-            for i in range(n):
-                log.q[k, b, i] = st.q_true[b, i]
-            _site_x(mj, log.q[k, b], log.x[k, b])
-            if task.has_ref:
-                controller_torque(ref, b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
+        if parallel:
+            _control_parallel(k, k_net, mj, task, st, log, sc, c[0], c[1], c[2], c[3], c[4], c[5],
+                              ref, t[0], t[1], t[2])
+        else:
+            for b in range(B):
+                _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t[0], t[1], t[2])
         st.counts[CALLS] += 1
-        record_all(recs, k, ctrl)
+        record_all(recs, k, c)
         for b in range(B):
             for i in range(n):
-                if not np.isfinite(tau[b, i]):
+                if not np.isfinite(sc.tau[b, i]):
                     st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k + 1, BAD_COMMAND, b, i
                     return k + 1
-        for b in range(B):
-            _plant_step(mj, pl, st, k, b, tau[b], td)
+        if parallel:
+            _plant_parallel(mj, pl, st, k, sc)
+        else:
+            for b in range(B):
+                _plant_step(mj, pl, st, k, b, sc.tau[b], sc.td[b], sc.v[b])
         st.counts[PLANT_STEPS] += 1
         if _state_bad(mj, guard, st, task.x_des[k]):
             st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k + 1, BAD_STATE, -1, -1
@@ -412,6 +475,8 @@ def check(episode) -> None:
             raise NotCompiled("a neural reference controller has no compiled implementation")
     for term in episode.host:
         term_params(term)
+    if len(episode.host) > MAX_TERMS:
+        raise NotCompiled(f"{len(episode.host)} host terms; the compiled backend takes at most {MAX_TERMS}")
     for rec in episode.recorders:
         recorder_params(rec)
         if not isinstance(ctrl, kernels.Network):
@@ -420,8 +485,58 @@ def check(episode) -> None:
         raise NotCompiled("the compiled task PD is the 3-D position law")
 
 
-def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.ndarray]:
-    """The episode on the compiled backend; `run_loop`'s log (see `spikeosc.engine.run`)."""
+_HOST_POOL: dict = {}  # id(mjModel) -> (mjModel, [MjData, ...]) idle host scratch
+
+
+def _host_data(model, count: int) -> list:
+    """count MjData of model for the host's kinematics, taken from the pool (an MjData costs
+    ~0.4 ms to make, its 13 MB arena zeroed: a few per cent of a 2 s episode). Every per-step
+    use writes qpos and zeroes qvel before computing, so a used one gives the same numbers as a
+    fresh one. mj_comVel has run on each at zero velocity: cvel and cdof_dot are zero there and
+    stay zero (qvel is always zero on host data), so the loop's mj_rne needs no mj_comVel call."""
+    _, idle = _HOST_POOL.setdefault(id(model), (model, []))
+    out = []
+    while len(out) < count:
+        try:
+            out.append(idle.pop())
+        except IndexError:
+            d = mujoco.MjData(model)
+            mujoco.mj_comVel(model, d)
+            out.append(d)
+    return out
+
+
+def _return_host_data(model, datas: list) -> None:
+    _HOST_POOL[id(model)][1].extend(datas)
+
+
+def exact_map(Ainv: np.ndarray) -> bool:
+    """True when every product by Ainv or Ainv^T sums at most two terms, each an exact +-1 times
+    its operand (entries in {-1, 0, 1}, at most two nonzero per row and per column: joint-angle
+    coordinates, differential couplings): then any order of the sum, with or without FMA, gives
+    the same bits, and the loop skips BLAS's call overhead."""
+    A = np.asarray(Ainv, dtype=float)
+    nz = A != 0.0
+    return bool(((A == 1.0) | (A == -1.0) | ~nz).all() and nz.sum(axis=0).max(initial=0) <= 2
+                and nz.sum(axis=1).max(initial=0) <= 2)
+
+
+def slots(ctrl) -> tuple:
+    """A controller's compiled form as the six slots the loop takes (see `controller_torque`)."""
+    if isinstance(ctrl, kernels.Network):
+        return tuple(ctrl)
+    return (ctrl,) + (Off(0),) * 5
+
+
+PARALLEL_MIN_B = 8  # robots below which threads cost more than they give (two parfor launches a step)
+
+
+def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | None = None) -> dict[str, np.ndarray]:
+    """The episode on the compiled backend; `run_loop`'s log (see `spikeosc.engine.run`).
+
+    parallel: the robots on Numba's threads (steps 2 and 4 of each control step); None: when
+    there are at least PARALLEL_MIN_B robots and more than one thread. The log is the same bit
+    for bit either way (every robot's arithmetic and random streams are its own)."""
     from spikeosc.sim.loop import MAX_FAULT_RUN, DivergenceGuard, blind_reason, finish_log
 
     check(episode)
@@ -455,21 +570,26 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
             c.reset()
     ctrl = controller_params(ctrl_obj)
     ref = controller_params(ref_obj, "reference") if ref_obj is not None else Off(0)
-    terms = tuple(term_params(h) for h in episode.host) or (Off(0),)
+    terms = tuple(term_params(h) for h in episode.host)
+    terms = terms + (Off(0),) * (MAX_TERMS - len(terms))
     recs = tuple(recorder_params(r) for r in episode.recorders) or (Off(0),)
     # 2. the episode's groups
     m = plant.model
     want_m = any(isinstance(p, PostureParams) for p in terms)
     want_g = isinstance(ctrl, AnalyticalParams) or isinstance(ref, AnalyticalParams)
-    host_data = mujoco.MjData(robot.model)  # the host's scratch, like RobotModel.task_terms
+    if parallel is None:
+        parallel = B >= PARALLEL_MIN_B and numba.get_num_threads() > 1
+    parallel = bool(parallel) and B > 1
+    # the host's scratch, like RobotModel.task_terms: one per robot when robots run on threads
+    host_data = _host_data(robot.model, B if parallel else 1)
     A = np.ascontiguousarray(robot.A, dtype=float)
     Ainv = np.ascontiguousarray(robot.Ainv, dtype=float)
-    mj = Mj(C.FN, m._address, robot.model._address, C.addresses(plant.data), C.addresses([host_data]),
+    mj = Mj(C.FN, m._address, robot.model._address, C.addresses(plant.data), C.addresses(host_data),
             np.ascontiguousarray(robot.qpos_adr, dtype=np.int64),
             np.ascontiguousarray(robot.dof_adr, dtype=np.int64),
             np.ascontiguousarray(robot.actuator_ids if m.nu else np.arange(n), dtype=np.int64),
             A, np.ascontiguousarray(A.T), Ainv,
-            np.ascontiguousarray(Ainv.T), int(robot.site_id), int(m.nv), int(m.nq), int(m.nu),
+            np.ascontiguousarray(Ainv.T), exact_map(Ainv), int(robot.site_id), int(m.nv), int(m.nq), int(m.nu),
             np.ascontiguousarray(m.actuator_gear[robot.actuator_ids, 0] if m.nu else np.ones(n), dtype=float),
             int(plant.substeps), bool(want_g), bool(want_m))
     fault_on = cfg.sensor_fault_rate > 0
@@ -495,20 +615,28 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
     st = State(qm, qd, plant.qdot_est, plant.q_meas_prev, plant.q, plant.qdot, qm.copy(), qd.copy(),
                np.zeros((B, n), dtype=np.int64), np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64),
                np.zeros(B, dtype=np.int64), np.zeros((B, 3), dtype=np.int64), np.zeros((B, 3)),
-               np.zeros(1), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64))
+               np.zeros(B), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64))
+    nv = int(m.nv)
+    sc = Scratch(np.empty((B, 3, n)), np.zeros((B, n)), np.zeros((B, n, n)), np.empty((B, 3 * nv)),
+                 np.empty((B, nv, nv)), np.empty((B, nv)), np.empty((B, 3)), np.empty((B, n)),
+                 np.empty((B, n)), np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)),
+                 np.zeros((B, 2), dtype=np.int64), np.empty((B, n)), np.zeros(3))
     empty = np.zeros((1, 1, 1))
     log["x"] = np.empty((steps, B, 3))
     lg = Log(log["q"], log["q_meas"], log["x"], log["f"], log["tau"], log.get("tau_ctrl", empty),
              log.get("tau_ref", empty))
     # 3. chunks, with the progress callback between them (at run_loop's cadence)
     k = 0
-    while k < steps:
-        end = min(steps, (k // progress_every + 1) * progress_every)
-        k = run_chunk(k, end, mj, pl, task, guard, st, lg, ctrl, ref, terms, recs)
-        if st.stop[0] >= 0:
-            break
-        if on_progress is not None and k % progress_every == 0:
-            on_progress(k, steps)
+    try:
+        while k < steps:
+            end = min(steps, (k // progress_every + 1) * progress_every)
+            k = run_chunk(k, end, parallel, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref, terms, recs)
+            if st.stop[0] >= 0:
+                break
+            if on_progress is not None and k % progress_every == 0:
+                on_progress(k, steps)
+    finally:
+        _return_host_data(robot.model, host_data)
     # 4. the components' own bookkeeping, as if they had been called step by step
     calls, plant_steps = int(st.counts[CALLS]), int(st.counts[PLANT_STEPS])
     pd.steps += calls * B
@@ -530,5 +658,5 @@ def run(episode, on_progress=None, progress_every: int = 500) -> dict[str, np.nd
             if why is None:  # a bound met exactly at rounding level: say what the compiled guard saw
                 why = "the compiled divergence guard stopped the run (state at a bound)"
         stop = (kept, why)
-    finish_log(log, stop, dt, st.faults, st.readings, st.ctrl_time[0])
+    finish_log(log, stop, dt, st.faults, st.readings, float(st.ctrl_time.sum()))
     return log

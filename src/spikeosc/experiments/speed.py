@@ -280,9 +280,10 @@ def _neurobot_compiled(robot, neuron, cache, log):
     return src.compiled
 
 
-def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False):
+def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parallel=False):
     """Median wall time of R closed-loop runs of sim_s on the engine's compiled backend (one
-    Numba call per run: MuJoCo, plant, host PD, network), B robots stepped together."""
+    Numba call per run: MuJoCo, plant, host PD, network), B robots stepped together, on one
+    thread or (parallel) on Numba's threads."""
     from spikeosc import engine
     from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
     from spikeosc.runtime import NeuralController
@@ -297,7 +298,7 @@ def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False):
 
     def once(duration):
         ep = engine.Episode(plant, ctrl, TaskPD(Gains()), duration, np.zeros(robot.n), target=target)
-        engine.run(ep, backend="compiled", progress_every=10**9)  # one Numba call
+        engine.run(ep, backend="compiled", progress_every=10**9, parallel=parallel)  # one Numba call
 
     once(0.02)  # compile (or load Numba's cache)
     walls = []
@@ -316,6 +317,8 @@ def _rss_mb():
 
 
 def bench_loop(quick, log, cache):
+    import numba
+
     from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
     from spikeosc.robots.model import RobotModel
     from spikeosc.sim.loop import run_loop
@@ -344,6 +347,15 @@ def bench_loop(quick, log, cache):
                 row["rss_mb_per_robot"] = max(_rss_mb() - rss0, 0.0) / B
             rows.append(row)
             log(f"  loop {neuron} dt={dt*1e3:g} ms B={B}: {r['us_per_robot_step']:.1f} us/robot-step")
+            if B == 100 and numba.get_num_threads() > 1:
+                # the same robots on all of Numba's threads: robots in real time measured, not
+                # one core's count doubled
+                r = _loop_case(robot, comp[neuron], dt, B, sim, R, parallel=True)
+                rows.append({"loop": "engine (compiled, robots on threads)", "controller": f"neural {neuron}",
+                             "dt_ms": dt * 1e3, "threads": numba.get_num_threads(), **r,
+                             "B_real_time": r["robot_real_time_factor"]})
+                log(f"  loop {neuron} dt={dt*1e3:g} ms B={B} on {numba.get_num_threads()} threads: "
+                    f"{r['us_per_robot_step']:.1f} us/robot-step (wall)")
     # issue 13: the analytical closed loop against MuJoCo alone replaying the loop's torques
     from spikeosc.engine.timing import physics_vs_loop
     pv = physics_vs_loop(robot, sim_s=1.0 if quick else 2.0, repeats=R)
@@ -353,7 +365,7 @@ def bench_loop(quick, log, cache):
                  "real_time_factor": pv["sim_s"] / pv["loop_s"]})
     log(f"  loop / physics alone: {pv['ratio']:.2f} (median of {R})")
     for row in rows:
-        if "us_per_robot_step" in row:
+        if "us_per_robot_step" in row and "threads" not in row:
             # robots one core keeps in real time, and two if the second core were free
             row["B_real_time_1core"] = 1e3 / row["us_per_robot_step"]
     return {"rows": rows, "load_avg": os.getloadavg(), "repeats": R}
@@ -486,8 +498,14 @@ def targets(res: dict) -> list[dict]:
         row("analytical closed loop time / MuJoCo alone (same plant, same torques)",
             pv[0]["physics_only_ratio"], "<= 1.3", lambda v: v <= 1.3)
     for controller, dt, goal in (("neural lif", 1.0, 150), ("neural qif", 0.5, 60)):
+        threaded = [r for r in loop if r["loop"] == "engine (compiled, robots on threads)"
+                    and r["controller"] == controller and r.get("B") == 100 and r.get("dt_ms") == dt]
         r = loop_row(controller, 100, dt)
-        if r and r.get("B_real_time_1core"):
+        if threaded:  # measured with the robots on the threads (2 on the 2-core machine)
+            t = threaded[0]
+            row(f"Neurobots in real time on {t['threads']} threads, {controller[7:].upper()} (B = 100, "
+                f"dt {dt:g} ms; measured)", t["B_real_time"], f">= {goal}", lambda v, g=goal: v >= g)
+        elif r and r.get("B_real_time_1core"):
             row(f"Neurobots in real time on 2 cores, {controller[7:].upper()} (B = 100, dt {dt:g} ms; "
                 "2 x one core's)", 2 * r["B_real_time_1core"], f">= {goal}", lambda v, g=goal: v >= g)
     for r in res.get("build", {}).get("rows", []):
