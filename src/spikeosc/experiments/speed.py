@@ -228,7 +228,8 @@ def bench_network(quick, log, brian2_modes):
     for precision in ("exact", "fast"):
         tag = "" if precision == "exact" else ", precision fast"
         run_p, ctrl = _ours_network(lif, 1e-3, "probabilistic", precision=precision)
-        ctrl_p = ctrl if precision == "exact" else ctrl_p  # its mean rate is reported
+        if precision == "exact":
+            ctrl_p = ctrl  # its mean rate is reported
         ours += [(f"spikeosc{tag}", "exact", _ours_network(lif, 1e-3, "exact", precision=precision)[0]),
                  (f"spikeosc{tag}", "probabilistic", run_p),
                  (f"spikeosc{tag}, loop in Numba", "exact",

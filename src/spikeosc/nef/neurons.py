@@ -727,10 +727,12 @@ def qif_rate_closed_form(x0, ge, gi, tau_m, tau_ref, e_e, e_i, x_reset, x_th):
     return 1.0 / (tau_ref + T)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _qif_rates_flat(u, x0, w_e, w_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th, out):
+    # each entry on its own, so the threads change no bit; the build's encoder screening asks
+    # for 5 x 1000 x 1024 of these (0.2 s on one core)
     n = x0.shape[0]
-    for k in range(u.shape[0]):
+    for k in prange(u.shape[0]):
         i = k % n
         r = u[k]
         ge = w_e[i] * r if r > 0.0 else 0.0
