@@ -107,16 +107,17 @@ CASES = {
 HOST_CPU = __import__("llvmlite.binding", fromlist=["get_host_cpu_name"]).get_host_cpu_name()
 PINS_BY_CPU = {
     # AMD EPYC (Zen 3), numba 0.68.1, numpy 2.4.6, mujoco 4.1.0; recorded 2026-12-18. The
-    # runtime, tuning and build digests are the ones f35f895 (before the engine) gives here.
+    # runtime digests are the ones f35f895 (before the engine) gives here; tuning and build
+    # re-recorded at stop 22, when measured tuning moved to exact spike times over 25 ms.
     "znver3": {
         "runtime": {'layered-lif': 'ea83ec78967286f0a7c2e94a', 'layered-qif': '49b8b706ca3fcbb5b38637a1',
                     'lif-exact-1ms': '4941c035f6fd5b34e1fd7cbb', 'lif-prob-0.5ms': 'bef1ab5be601233d1c830fd6',
                     'lif-quant-0.25ms': '97a1cb3c7dbb47bbb1a2e8bf', 'qif-parallel': '7a072e25444b2c7329593308',
                     'qif-poisson-exact': '1e62ee1d2401587f51221ab1', 'qif-prob-0.5ms': 'dbbfaafbc93cb885348035a3'},
         "engine": {'lif': '23ef167ce88d1abf51fd5f1d', 'qif': '17f2a95011063e4f7285b60a'},
-        "tuning": {'lif': 'faf4727ee911985de7600b5e', 'qif': '0e3dc5718c4bdc9ade891f54',
-                   'qif-poisson': 'f46701545b04aece9a3dab85'},
-        "build": {'lif': 'ec5d252f68140907f550f33d', 'qif': '724986ef4e5467f7349f4745'},
+        "tuning": {'lif': '8f5fbd0b3b119c7228f596ce', 'qif': '4d41167bb2a0bd45d15f6fed',
+                   'qif-poisson': 'be69df0f223fec3d70af4f7d'},
+        "build": {'lif': '453ecb6a8b325d5db073c0ad', 'qif': '4ca796db89d2560bfe93f7b4'},
     },
 }
 
