@@ -14,6 +14,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -25,7 +26,10 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 ENV = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
-       "COLUMNS": "200", "SPIKEOSC_TRACEBACK": ""}
+       "COLUMNS": "200", "SPIKEOSC_TRACEBACK": "",
+       # where bench looks for Brian2: a path that does not exist, so the "no Brian2 venv" case is
+       # the same on a developer's machine that has .venv-brian2 and on a fresh CI clone
+       "SPIKEOSC_BRIAN2_VENV": str(Path(tempfile.gettempdir()) / f"spikeosc-no-brian2-{os.getpid()}")}
 TINY = ["--neuron", "lif", "--encoders", "random", "--tuning", "analytic"]
 
 
@@ -314,8 +318,8 @@ def test_case(case, results):
 
 
 def test_bench_installs_nothing_unasked(results):
-    repo = Path(__file__).resolve().parents[1]
-    assert not (repo / ".venv-brian2").exists()
+    # every bench case above ran without --setup-peers: none may have created the venv it looked for
+    assert not Path(ENV["SPIKEOSC_BRIAN2_VENV"]).exists()
 
 
 # ------------------------------------------------------------------------------ runs that do work
