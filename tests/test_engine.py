@@ -81,20 +81,25 @@ def test_neurobot_analytical_backends_equal(neurobot):
         np.testing.assert_array_equal(a[key], c[key], err_msg=key)
 
 
-@pytest.mark.parametrize("model", [LIF(), NeurogridQIF()], ids=["lif", "qif"])
-def test_neurobot_neural_backends_equal_spike_for_spike(neurobot, model):
-    comp = make_compiled(model, n=64)
+def _neural_episodes(neurobot, comp, B, q0, duration, raster_steps):
+    """(make_episode, ctrls, rasters): each call makes a fresh recording controller of B robots
+    (seed 4) and its raster over raster_steps on a faulty plant, and keeps both."""
     ctrls, rasters = [], []
 
     def episode():
-        ctrl = NeuralController(comp, batch=2, seed=4, record=True)
-        raster = SpikeRaster(ctrl, 20, 120)
+        ctrl = NeuralController(comp, batch=B, seed=4, record=True)
+        rasters.append(SpikeRaster(ctrl, *raster_steps))
         ctrls.append(ctrl)
-        rasters.append(raster)
-        return Episode(Plant(neurobot, FAULTY, batch=2), ctrl, TaskPD(Gains()), 0.3, Q0,
+        return Episode(Plant(neurobot, FAULTY, batch=B), ctrl, TaskPD(Gains()), duration, q0,
                        target=_ramp(neurobot.fk(np.zeros(3))), reference=AnalyticalController(neurobot),
-                       recorders=[raster])
+                       recorders=[rasters[-1]])
 
+    return episode, ctrls, rasters
+
+
+@pytest.mark.parametrize("model", [LIF(), NeurogridQIF()], ids=["lif", "qif"])
+def test_neurobot_neural_backends_equal_spike_for_spike(neurobot, model):
+    episode, ctrls, rasters = _neural_episodes(neurobot, make_compiled(model, n=64), 2, Q0, 0.3, (20, 120))
     (a, ea), (b, eb) = _both(episode)
     _assert_same_logs(a, b, extra=("tau_ref",))
     _assert_same_pd(ea.pd, eb.pd)
@@ -238,18 +243,8 @@ def _parallel_vs_serial(make_episode):
 @pytest.mark.parametrize("model", [LIF(), NeurogridQIF()], ids=["lif", "qif"])
 def test_robots_on_threads_give_the_serial_run_bit_for_bit(neurobot, model):
     """Every robot's arithmetic and random streams are its own, so threads change nothing."""
-    comp = make_compiled(model, n=64)
-    ctrls, rasters = [], []
-
-    def episode():
-        ctrl = NeuralController(comp, batch=5, seed=4, record=True)
-        rasters.append(SpikeRaster(ctrl, 10, 60))
-        ctrls.append(ctrl)
-        q0 = Q0 + np.deg2rad(np.arange(5.0))[:, None]  # five different robots
-        return Episode(Plant(neurobot, FAULTY, batch=5), ctrl, TaskPD(Gains()), 0.2, q0,
-                       target=_ramp(neurobot.fk(np.zeros(3))), reference=AnalyticalController(neurobot),
-                       recorders=[rasters[-1]])
-
+    q0 = Q0 + np.deg2rad(np.arange(5.0))[:, None]  # five different robots
+    episode, ctrls, rasters = _neural_episodes(neurobot, make_compiled(model, n=64), 5, q0, 0.2, (10, 60))
     (a, ea), (b, eb) = _parallel_vs_serial(episode)
     for key in (*LOG_KEYS, "tau_ref"):
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
