@@ -263,3 +263,35 @@ def test_reach_refuses_an_unknown_tracking_term_in_one_line(tmp_path):
     assert r.returncode == 2
     assert "--tracking: unknown tracking term(s) ['bogus']" in r.stderr
     assert not (tmp_path / "o" / "metrics.json").exists()
+
+
+def test_pose_task_goals_are_reachable_with_the_start_orientation_held():
+    """Goals drawn for the pose task: MuJoCo's own forward kinematics at the pose IK's solution
+    puts the hand on every goal with the start orientation, inside the path box; the position
+    task's goals of the same seeds include ones the hand cannot reach without turning."""
+    from spikeosc.control.trajectory import make_reach_trajectory, pose_ik
+
+    robot = RobotModel.builtin("fr3")
+    cfg = robot_profile(robot).reach_config(4)
+    centre = np.array(cfg.centre_q)
+    _, R0, _ = robot.pose_terms(centre)
+    lim = np.radians(cfg.path_limit_deg)
+    for seed in (0, 1):
+        traj = make_reach_trajectory(robot, cfg, np.random.default_rng(seed), R_des=R0)
+        q = centre
+        for start, goal in zip(np.vstack([traj.start, traj.goals[:-1]]), traj.goals):
+            for s in np.linspace(0.05, 1.0, 20):
+                q, _, _ = pose_ik(robot, start + s * (goal - start), R0, q, q_rest=centre)
+            x, R, _ = robot.pose_terms(q)
+            assert np.linalg.norm(x - goal) < 1e-4
+            assert np.linalg.norm(orientation_error(R0, R)) < 1e-3
+            assert np.all(np.abs(q - centre) <= lim + 1e-9)
+    # Seed 1's position goals (drawn with the orientation free): one of its first three cannot
+    # be reached with R0 held; followed along its path, the pose IK stalls short of it.
+    pos = make_reach_trajectory(robot, robot_profile(robot).reach_config(3), np.random.default_rng(1))
+    q, worst = centre, 0.0
+    for start, goal in zip(np.vstack([pos.start, pos.goals[:-1]]), pos.goals):
+        for s in np.linspace(0.05, 1.0, 20):
+            q, e_pos, e_rot = pose_ik(robot, start + s * (goal - start), R0, q, q_rest=centre)
+        worst = max(worst, e_pos)
+    assert worst > 5e-3, worst

@@ -8,6 +8,14 @@ goal is also rejected when the straight segment from the previous goal would lea
 stays inside the neural domain. Each reach interpolates the target linearly from the previous
 goal (the first from the start pose) over `reach_time`, then holds for `hold_time`; the robot
 does not return home between reaches.
+
+With a held orientation (the pose task: `R_des`, the start pose's orientation) the check along
+the segment is the pose's inverse kinematics, position on the segment and orientation R_des: a
+goal is accepted only if every point of its path can be reached with the orientation held
+(residual under `POSE_IK_TOL`) inside the path box. Position goals drawn without it can lie where
+the hand reaches the point only by turning (measured: seed 1's third FR3 goal, z = 0.738 m, left
+the hand 3-4 cm short for the whole hold with f_z at its clip), which is a failure of the task,
+not of the controller.
 """
 
 from __future__ import annotations
@@ -17,6 +25,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from spikeosc.robots.model import RobotModel
+
+# A pose IK solution counts as reached below 0.1 mm and 1 mrad: two orders under the pose task's
+# tracking errors (cm, hundredths of a rad), far above the solver's converged residual (~1e-10).
+POSE_IK_TOL = (1e-4, 1e-3)
 
 
 @dataclass(frozen=True)
@@ -65,6 +77,41 @@ def ik(robot: RobotModel, x: np.ndarray, q_init: np.ndarray, iters: int = 50, to
     return q
 
 
+def pose_ik(robot: RobotModel, x: np.ndarray, R_des: np.ndarray, q_init: np.ndarray, iters: int = 50,
+            tol: float = 1e-10, q_rest: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
+    """Damped least-squares inverse kinematics for the site's pose (position x, orientation
+    R_des), the 6-D analogue of `ik` (same damping, same null-space pull to q_rest for n > 6).
+    Returns (q, position residual m, orientation residual rad)."""
+    from spikeosc.control.osc import orientation_error
+
+    q = np.array(q_init, dtype=float)
+    n = len(q)
+
+    def residual(q):
+        xc, R, J = robot.pose_terms(q)
+        E = R_des @ R.T
+        c = 0.5 * (np.trace(E) - 1.0)
+        if c < -0.99:  # within ~8 deg of a half turn the skew part loses the axis: the full log
+            e = orientation_error(R_des, R)
+        else:          # the same rotation vector, read from the skew part (20x cheaper)
+            ang = np.arccos(min(c, 1.0))
+            k = 0.5 if ang < 1e-8 else 0.5 * ang / np.sin(ang)
+            e = k * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+        return np.concatenate([x - xc, e]), J
+
+    err, J = residual(q)
+    for _ in range(iters):
+        Jp = J.T @ np.linalg.inv(J @ J.T + 1e-8 * np.eye(6))
+        step = Jp @ err
+        if q_rest is not None and n > 6:
+            step = step + 0.5 * (np.eye(n) - Jp @ J) @ (np.asarray(q_rest) - q)
+        if err @ err < tol**2 and step @ step < tol**2:
+            break
+        q = q + step
+        err, J = residual(q)
+    return q, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
+
+
 def _abs_det(robot: RobotModel, q: np.ndarray) -> float:
     J = robot.jacobian(q)
     return float(np.sqrt(abs(np.linalg.det(J @ J.T))))
@@ -99,7 +146,10 @@ class ReachTrajectory:
         return np.clip((np.asarray(t) // self.segment_time).astype(int), 0, len(self.goals) - 1)
 
 
-def make_reach_trajectory(robot: RobotModel, cfg: ReachConfig, rng: np.random.Generator) -> ReachTrajectory:
+def make_reach_trajectory(robot: RobotModel, cfg: ReachConfig, rng: np.random.Generator,
+                          R_des: np.ndarray | None = None) -> ReachTrajectory:
+    """The goals of the module docstring; with `R_des` (3x3) each path is checked with that
+    orientation held (`pose_ik`), as the pose task asks."""
     n = robot.n
     centre = np.zeros(n) if cfg.centre_q is None else np.asarray(cfg.centre_q, dtype=float)
     q_start = centre if cfg.start_q is None else np.asarray(cfg.start_q, dtype=float)
@@ -126,7 +176,13 @@ def make_reach_trajectory(robot: RobotModel, cfg: ReachConfig, rng: np.random.Ge
         # A start pose outside the box (e.g. a robustness test) may leave it on the first path.
         lim = np.maximum(path_lim, np.abs(q_prev - centre)) if not goals else path_lim
         for s in np.linspace(0.0, 1.0, 21)[1:]:
-            qs = ik(robot, x_prev + s * (x_goal - x_prev), qs, q_rest=rest)
+            if R_des is None:
+                qs = ik(robot, x_prev + s * (x_goal - x_prev), qs, q_rest=rest)
+            else:
+                qs, e_pos, e_rot = pose_ik(robot, x_prev + s * (x_goal - x_prev), R_des, qs, q_rest=rest)
+                if e_pos > POSE_IK_TOL[0] or e_rot > POSE_IK_TOL[1]:
+                    ok = False
+                    break
             if np.any(np.abs(qs - centre) > lim):
                 ok = False
                 break

@@ -86,7 +86,9 @@ def run_reach(
     pool, the pose task or the inertia law), which `log["python_because"]` names.
 
     task "pose": the end effector also holds the orientation it has at the start pose (the
-    nominal posture) through every reach (control.osc.PosePD, a 6-D f*); the controller must
+    nominal posture) through every reach (control.osc.PosePD, a 6-D f*), and its goals are drawn
+    so that each path can be followed with that orientation held (control.trajectory's module
+    docstring); the controller must
     take (q, f*) with f* of 6 (force, moment), and the posture task acts in the pose task's null
     space. The log gains `orientation_error` (rad) and the metrics its RMSE.
 
@@ -105,9 +107,11 @@ def run_reach(
     check_law("jt", task, robot.n)
     if task == "pose" and orientation is None:
         raise ValueError("the pose task needs orientation gains (the robot profile's)")
-    traj = make_reach_trajectory(robot, reach, np.random.default_rng(seed))
     centre = np.zeros(robot.n) if reach.centre_q is None else np.asarray(reach.centre_q, float)
     q_start = centre if reach.start_q is None else np.asarray(reach.start_q, float)
+    # The pose task holds the start orientation, so its goals are drawn reachable with it held.
+    R_des = robot.pose_terms(q_start)[1] if task == "pose" else None
+    traj = make_reach_trajectory(robot, reach, np.random.default_rng(seed), R_des=R_des)
     p = Plant(robot, plant)
     # The host's own joint torques beside the controller's: the posture task of a redundant arm
     # and, where the profile says so, the PD law's damping (TaskDamping explains why).
@@ -117,7 +121,7 @@ def run_reach(
             terms.append(TaskDamping(robot, tuple(gains.kv) + (orientation.kw,) * 3))
         pd = PosePD(robot, replace(gains, kv=(0.0, 0.0, 0.0)) if damping_on_host else gains,
                     replace(orientation, kw=0.0) if damping_on_host else orientation,
-                    R_des=robot.pose_terms(q_start)[1], tracking=tracking,
+                    R_des=R_des, tracking=tracking,
                     dt=plant.control_period, kv_ff=tuple(gains.kv) + (orientation.kw,) * 3)
     else:
         if damping_on_host:
