@@ -38,7 +38,7 @@ import numpy as np
 
 from spikeosc.control.osc import Tracking
 from spikeosc.experiments.io import to_json
-from spikeosc.experiments.neural import NeuralOptions, compile_for
+from spikeosc.experiments.neural import BuildExtras, NeuralOptions, compile_for
 from spikeosc.experiments.osc_law import run_law_reach
 from spikeosc.experiments.reach import plant_config
 from spikeosc.nef.compiled import CompiledController
@@ -54,7 +54,7 @@ def compiled_for(robot, prof, opts, law, task, out: Path, seed: int = 0):
         comp = CompiledController.load(path)
         return comp, comp.build_time_s
     t0 = time.perf_counter()
-    comp = compile_for(robot, opts, seed, profile=prof, law=law, task=task)
+    comp = compile_for(robot, opts, seed, profile=prof, extras=BuildExtras(law=law, task=task))
     comp.save(path)
     return comp, time.perf_counter() - t0
 

@@ -124,6 +124,19 @@ def test_inertia_law_gives_straighter_paths_than_jt_on_neurobot():
     assert dev["jt"][0] >= 2.0 * dev["inertia"][0]
 
 
+def test_run_law_reach_builds_the_network_of_its_law_when_given_none():
+    """benchmarks/osc_law.py's path: no compiled file, so run_law_reach compiles one for the law."""
+    from spikeosc.experiments.neural import NeuralOptions
+
+    robot = RobotModel.builtin("neurobot")
+    prof = robot_profile(robot)
+    opts = NeuralOptions(neurons=16, neuron="lif", tuning="analytic")
+    r = run_law_reach(robot, "neural", 0, prof.reach_config(1, reach_time=0.2, hold_time=0.1), prof,
+                      law="inertia", opts=opts)
+    assert r.params["law"] == "inertia" and r.params["neurons"] == 16 * r.params["pools"]
+    assert np.isfinite(r.metrics["path_deviation_max_m"]).all()
+
+
 def test_nominal_task_mass_gives_equal_stiffness_determinant():
     robot = RobotModel.builtin("neurobot")
     home = np.zeros(3)

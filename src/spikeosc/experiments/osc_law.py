@@ -34,10 +34,10 @@ def run_law_reach(robot, controller, seed: int, reach_cfg, profile, law: str = "
     if controller == "analytical":
         ctrl, reference = ref, None
     else:
-        from spikeosc.experiments.neural import check_compiled_law, compile_for, make_runtime
+        from spikeosc.experiments.neural import BuildExtras, check_compiled_law, compile_for, make_runtime
 
         if compiled is None:
-            compiled = compile_for(robot, opts, seed, profile=profile, law=law, task=task)
+            compiled = compile_for(robot, opts, seed, profile=profile, extras=BuildExtras(law=law, task=task))
         check_compiled_law(compiled, law, task)
         ctrl = make_runtime(compiled, opts, seed, control_period=(plant or profile.plant).control_period)
         reference = ref
