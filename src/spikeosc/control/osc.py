@@ -16,6 +16,7 @@ The full operational-space law (issue 17, the paper's Section V future work):
 
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 from dataclasses import asdict, dataclass
 
@@ -305,10 +306,22 @@ def orientation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
 
     A moment k e about it (with the damping) turns the end effector toward R_des along the
     shortest rotation; |e| is the orientation error reported (rad). Unlike a quaternion's vector
-    part (sin(angle/2) axis) it stays proportional to the angle for large errors."""
-    from scipy.spatial.transform import Rotation
+    part (sin(angle/2) axis) it stays proportional to the angle for large errors.
 
-    return Rotation.from_matrix(np.asarray(R_des) @ np.asarray(R).T).as_rotvec()
+    Read from E = R_des R^T itself: its skew part w = (E32 - E23, E13 - E31, E21 - E12) is
+    2 sin(angle) axis and its trace 1 + 2 cos(angle), so e = angle w / (2 sin(angle)) with angle =
+    atan2(|w| / 2, cos(angle)), accurate to rounding at any angle where sin(angle) is not small.
+    Within 8 deg of a half turn the skew part loses the axis, and scipy's matrix logarithm is used
+    (the pose task's errors are hundredths of a radian; measured 26 vs 489 us per call)."""
+    E = np.asarray(R_des) @ np.asarray(R).T
+    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+    if c < -0.99:
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_matrix(E).as_rotvec()
+    w = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+    s = 0.5 * math.sqrt(w @ w)
+    return w * (0.5 if s < 1e-12 else 0.5 * math.atan2(s, c) / s)
 
 
 class PosePD:

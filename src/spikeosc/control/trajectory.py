@@ -89,15 +89,7 @@ def pose_ik(robot: RobotModel, x: np.ndarray, R_des: np.ndarray, q_init: np.ndar
 
     def residual(q):
         xc, R, J = robot.pose_terms(q)
-        E = R_des @ R.T
-        c = 0.5 * (np.trace(E) - 1.0)
-        if c < -0.99:  # within ~8 deg of a half turn the skew part loses the axis: the full log
-            e = orientation_error(R_des, R)
-        else:          # the same rotation vector, read from the skew part (20x cheaper)
-            ang = np.arccos(min(c, 1.0))
-            k = 0.5 if ang < 1e-8 else 0.5 * ang / np.sin(ang)
-            e = k * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-        return np.concatenate([x - xc, e]), J
+        return np.concatenate([x - xc, orientation_error(R_des, R)]), J
 
     err, J = residual(q)
     for _ in range(iters):
