@@ -318,8 +318,10 @@ def learning_curve_figure(doc: dict, out: Path) -> list[Path]:
                 ax.fill_between(x, lo, hi, color=colors.get(kind), alpha=0.15)
             if n_train:
                 ax.axvline(n_train + 0.5, color="0.5", ls="--", lw=0.8)
-                ax.text(n_train + 0.7, ax.get_ylim()[1] * 0.95, "test", fontsize=8, va="top", color="0.4")
-                ax.text(0.7, ax.get_ylim()[1] * 0.95, "training", fontsize=8, va="top", color="0.4")
+                # phase labels along the bottom edge, clear of the legend (upper right)
+                for x_text, text in ((n_train + 0.7, "test"), (0.7, "training")):
+                    ax.text(x_text, 0.02, text, fontsize=8, va="bottom", color="0.4",
+                            transform=ax.get_xaxis_transform())
             ax.set_yscale("log")
             ax.set_ylabel(label)
             ax.grid(alpha=0.3, which="both")
@@ -329,7 +331,7 @@ def learning_curve_figure(doc: dict, out: Path) -> list[Path]:
                 ax.set_title(f"{plan['robot']}: {title}", fontsize=10)
             if row == 1:
                 ax.set_xlabel("reach")
-        axs[0, col].legend(fontsize=8)
+        axs[0, col].legend(fontsize=8, loc="upper right")
     if long is not None:
         ax = axs[0, -1]
         x = np.arange(1, long["reaches"] + 1)
