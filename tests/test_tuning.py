@@ -58,3 +58,41 @@ def test_qif_short_window_rates_match_a_long_simulation():
     assert np.median(np.abs(A[fast] - ref[fast])) < 1.5
     assert np.median(np.abs(A[slow] - ref[slow])) < 4.0
     assert np.mean(A[ref == 0] > 0) < 0.05
+
+
+def test_qif_pruned_copies_are_the_ones_that_never_fire():
+    # the measurement skips the copies `qif_cannot_fire` proves silent; stepping every copy
+    # (prune=False) must give the same bits, over the build's 25 ms and over 0.4 s, for
+    # biases around rheobase (0.5) and inhibition from none to the strongest
+    from spikeosc.nef.neurons import qif_cannot_fire, qif_constants
+
+    m = NeurogridQIF()
+    rng = np.random.default_rng(12)
+    n = 300
+    p = m.sample(n, rng)
+    p["x0"] = np.concatenate([rng.uniform(0.0, 1.5, n - 60), 0.5 + rng.uniform(-1e-5, 1e-5, 60)])
+    U = rng.uniform(-1.0, 0.3, size=(40, n)) * m.r_max
+    U[0] = 0.0
+    U[1] = -1e-3  # inhibition too weak to count
+    dt = 5e-4
+    _, _, ai, ji, _ = qif_constants(p["w_e"], p["w_i"], p["tau_e"], p["tau_i"], p["tau_m"], dt)
+    proved = np.array([[qif_cannot_fire(U[k, i], dt, p["x0"][i], ai[i], ji[i], p["w_i"][i],
+                                        p["e_i"][i], p["x_reset"][i], p["x_th"][i])
+                        for i in range(n)] for k in range(U.shape[0])])
+    assert 0.2 < proved.mean() < 0.8
+    assert np.all(U[proved] <= 0.0)
+    for window in (DEFAULT_WINDOW, 0.4):
+        full = measured_rates(m, p, U, t_window=window, seed=2, prune=False)
+        pruned = measured_rates(m, p, U, t_window=window, seed=2)
+        np.testing.assert_array_equal(pruned, full)
+        assert np.all(full[proved] == 0.0) and (full[~proved] > 0).mean() > 0.3
+
+
+def test_lif_pruning_changes_no_rate():
+    m = LIF()
+    rng = np.random.default_rng(13)
+    p = m.sample(120, rng)
+    U = pool_drive(m, random_encoders(120, 3, rng), mesh(3, 6))
+    full = measured_rates(m, p, U, prune=False)
+    np.testing.assert_array_equal(measured_rates(m, p, U), full)
+    assert 0.2 < np.mean(m.current(U, p) < 1.0) < 0.8

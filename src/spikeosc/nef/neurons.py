@@ -397,28 +397,48 @@ def _note_spike(i, ts, k, n_settle, cnt, t_first, t_last, t_prev):
     cnt[i] += 1
 
 
+# a current below threshold by more than rounding: v relaxes towards it from the reset (0) and
+# stays below it, so the copy never spikes (`_measure_lif`)
+_LIF_SILENT_J = 1.0 - 1e-9
+
+
 @njit(cache=True, parallel=True, nogil=True)
-def _measure_lif(J, tau_rc, tau_ref, dt, n_settle, n_count, seed, out):
+def _measure_lif(J, tau_rc, tau_ref, dt, n_settle, n_count, seed, out, prune=True):
+    """Measured rates into out (M, N) at currents J (M, N). With `prune`, copies whose current
+    stays below threshold (`_LIF_SILENT_J`) get rate 0 and are not stepped; the others run
+    packed, each on its own, so every rate is the same bits as without."""
     M, N = J.shape
     t_end = (n_settle + n_count) * dt
     for m in prange(M):
-        v = np.zeros(N)
-        refr = tau_ref.copy()  # the state just after a spike at t = 0
-        spk = np.zeros(N)
-        cnt = np.zeros(N, dtype=np.int64)
-        t_first = np.zeros(N)
-        t_last = np.zeros(N)
-        t_prev = np.zeros(N)
-        for k in range(n_settle + n_count):
-            lif_step(v, refr, J[m], tau_rc, tau_ref, dt, spk)
-            for i in range(N):
-                if spk[i] > 0.0:
-                    # lif_step leaves refr = tau_ref - (time since the crossing), clipped at 0
-                    _note_spike(i, (k + 1) * dt - tau_ref[i] + refr[i], k, n_settle, cnt,
-                                t_first, t_last, t_prev)
+        live = np.empty(N, dtype=np.int64)
+        n = 0
         for i in range(N):
-            out[m, i] = _interval_rate(cnt[i], t_first[i], t_last[i], t_prev[i], t_end,
-                                       n_count * dt)
+            if prune and J[m, i] < _LIF_SILENT_J:
+                out[m, i] = 0.0
+            else:
+                live[n] = i
+                n += 1
+        c_J, c_tau_rc, c_tau_ref = np.empty(n), np.empty(n), np.empty(n)
+        for j in range(n):
+            i = live[j]
+            c_J[j], c_tau_rc[j], c_tau_ref[j] = J[m, i], tau_rc[i], tau_ref[i]
+        v = np.zeros(n)
+        refr = c_tau_ref.copy()  # the state just after a spike at t = 0
+        spk = np.zeros(n)
+        cnt = np.zeros(n, dtype=np.int64)
+        t_first = np.zeros(n)
+        t_last = np.zeros(n)
+        t_prev = np.zeros(n)
+        for k in range(n_settle + n_count):
+            lif_step(v, refr, c_J, c_tau_rc, c_tau_ref, dt, spk)
+            for j in range(n):
+                if spk[j] > 0.0:
+                    # lif_step leaves refr = tau_ref - (time since the crossing), clipped at 0
+                    _note_spike(j, (k + 1) * dt - c_tau_ref[j] + refr[j], k, n_settle, cnt,
+                                t_first, t_last, t_prev)
+        for j in range(n):
+            out[m, live[j]] = _interval_rate(cnt[j], t_first[j], t_last[j], t_prev[j], t_end,
+                                             n_count * dt)
 
 
 @dataclass(frozen=True)
@@ -520,13 +540,14 @@ class LIF(NeuronModel):
                              f"dt / tau_rc = {worst:g}")
         return code
 
-    def measure(self, U, params, dt, n_settle, n_count, mode, seed, out) -> None:
+    def measure(self, U, params, dt, n_settle, n_count, mode, seed, out, prune=True) -> None:
         """Measured rates into out (P, N) at drives U (P, N), from exact spike times (exact
         intervals where tau_ref >= dt; with a shorter one, lif_step clips refr at 0 and a spike
         is timed to within a step). mode and seed are unused: a current feed from reset is
-        deterministic."""
+        deterministic. `prune` skips the copies below threshold (same rates, see `_measure_lif`)."""
         J = np.ascontiguousarray(self.current(U, params))
-        _measure_lif(J, *self.kernel_params(params), float(dt), n_settle, n_count, seed, out)
+        _measure_lif(J, *self.kernel_params(params), float(dt), n_settle, n_count, seed, out,
+                     bool(prune))
 
     def nengo_args(self, params: dict[str, np.ndarray]) -> dict:
         """nengo.LIF's arguments: one tau_rc and tau_ref per ensemble."""
@@ -741,71 +762,128 @@ def _qif_rates_flat(u, x0, w_e, w_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th, ou
                                       x_reset[i], x_th[i])
 
 
+@njit(cache=True, inline="always")
+def qif_cannot_fire(u, dt, x0, ai, ji, w_i, e_i, x_reset, x_th):
+    """True when a measured copy held at drive u with the deterministic feed provably never
+    reaches threshold, so its rate is 0 without stepping it (`_measure_qif`). Exact, not a
+    cut-off; it holds for copies with inhibition alone (u <= 0, so g_e stays exactly 0):
+
+      1. A lower bound g on g_i over every step: the accumulate-and-fire feed at rate r = -u
+         spikes at least once every ceil(1 / (r dt)) steps, each spike adds ji and g_i decays
+         by ai per step, so g_i >= min(w_i r, ji) ai^L with L one step more than that gap
+         (times 1 - 1e-9 for rounding; 0 where r dt < 1e-6).
+      2. With g_i held for a step, tau_m dx/dt = x^2/2 - b x + c (b = 1 + g_i, c = x0 + g_i e_i)
+         has fixed points b -+ sqrt(b^2 - 2c). For e_i <= 0 <= x0 the upper one rises and the
+         lower one falls as g_i grows, so at every step they lie outside those at the bound g.
+      3. The step is the exact flow's Moebius map (`qif_block`; its fixed points are the flow's
+         whatever the Pade approximant), increasing below the upper fixed point. So x, which
+         starts at x_reset, stays below max(x_reset, lower point at g) and never passes the
+         upper point at g when that is above both (margin 1e-6) and below x_th.
+    """
+    if not (u <= 0.0) or e_i > 0.0 or x0 < 0.0:
+        return False
+    r = -u
+    g = 0.0
+    if r * dt >= 1e-6:
+        gaps = math.ceil(1.0 / (r * dt)) + 1.0
+        g = min(w_i * r, ji) * ai ** gaps * (1.0 - 1e-9)
+        if g < 1e-150:
+            g = 0.0
+    b = 1.0 + g
+    disc = b * b - 2.0 * (x0 + g * e_i)
+    if not (disc > 0.0):
+        return False
+    s = math.sqrt(disc)
+    tol = 1e-6 * (1.0 + b + s)
+    return max(x_reset, b - s) < b + s - tol and b + s + tol < x_th
+
+
 @njit(cache=True, parallel=True, nogil=True, error_model="numpy")
 def _measure_qif(U, x0, w_e, w_i, tau_e, tau_i, tau_m, tau_ref, e_e, e_i, x_reset, x_th,
-                 dt, n_settle, n_count, mode, seed, out):
+                 dt, n_settle, n_count, mode, seed, out, prune=True):
+    """Measured rates into out (M, N) (`spikeosc.nef.tuning` says how). With `prune`, the copies
+    `qif_cannot_fire` proves silent get rate 0 and are not stepped; the others run packed, each
+    with its own constants and random stream, so every rate is the same bits as without."""
     M, N = U.shape
     t_end = (n_settle + n_count) * dt
-    ae, je, ai, ji, inv2tau = qif_constants(w_e, w_i, tau_e, tau_i, tau_m, dt)
+    ae_a, je_a, ai_a, ji_a, inv2tau_a = qif_constants(w_e, w_i, tau_e, tau_i, tau_m, dt)
     for m in prange(M):
-        x = np.empty(N)
-        ge = np.empty(N)
-        gi = np.empty(N)
-        refr = np.zeros(N)
-        pe = np.empty(N)
-        pi = np.empty(N)
-        rs = np.empty(N, dtype=np.uint64)
-        re = np.empty(N)
-        ri = np.empty(N)
-        ne = np.empty(N)
-        ni = np.empty(N)
-        spk = np.empty(N)
-        s_y = np.empty(N)
-        s_D = np.empty(N)
-        s_t = np.empty(N)
-        cnt = np.zeros(N, dtype=np.int64)
-        t_first = np.zeros(N)
-        t_last = np.zeros(N)
-        t_prev = np.zeros(N)
-        base = np.uint64(seed) * np.uint64(0x100000001B3) + np.uint64(m) * np.uint64(N)
+        live = np.empty(N, dtype=np.int64)
+        n = 0
         for i in range(N):
-            rs[i] = _splitmix(base + np.uint64(i))
+            if (prune and mode != POISSON
+                    and qif_cannot_fire(U[m, i], dt, x0[i], ai_a[i], ji_a[i], w_i[i], e_i[i],
+                                         x_reset[i], x_th[i])):
+                out[m, i] = 0.0
+            else:
+                live[n] = i
+                n += 1
+        # the live copies' constants, packed
+        ae, je, ai, ji, inv2tau = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        c_x0, c_e_e, c_e_i, c_tau_m = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        c_tau_ref, c_x_reset, c_x_th = np.empty(n), np.empty(n), np.empty(n)
+        x = np.empty(n)
+        ge = np.empty(n)
+        gi = np.empty(n)
+        refr = np.zeros(n)
+        pe = np.empty(n)
+        pi = np.empty(n)
+        rs = np.empty(n, dtype=np.uint64)
+        re = np.empty(n)
+        ri = np.empty(n)
+        ne = np.empty(n)
+        ni = np.empty(n)
+        spk = np.empty(n)
+        s_y = np.empty(n)
+        s_D = np.empty(n)
+        s_t = np.empty(n)
+        cnt = np.zeros(n, dtype=np.int64)
+        t_first = np.zeros(n)
+        t_last = np.zeros(n)
+        t_prev = np.zeros(n)
+        base = np.uint64(seed) * np.uint64(0x100000001B3) + np.uint64(m) * np.uint64(N)
+        for j in range(n):
+            i = live[j]
+            ae[j], je[j], ai[j], ji[j], inv2tau[j] = ae_a[i], je_a[i], ai_a[i], ji_a[i], inv2tau_a[i]
+            c_x0[j], c_e_e[j], c_e_i[j], c_tau_m[j] = x0[i], e_e[i], e_i[i], tau_m[i]
+            c_tau_ref[j], c_x_reset[j], c_x_th[j] = tau_ref[i], x_reset[i], x_th[i]
+            rs[j] = _splitmix(base + np.uint64(i))  # the stream of copy (m, i), packed or not
             u = U[m, i]
-            re[i] = u if u > 0.0 else 0.0
-            ri[i] = -u if u < 0.0 else 0.0
-            ge[i] = w_e[i] * re[i]
-            gi[i] = w_i[i] * ri[i]
-            pe[i] = uniform_draw(rs, i)
-            pi[i] = uniform_draw(rs, i)
+            re[j] = u if u > 0.0 else 0.0
+            ri[j] = -u if u < 0.0 else 0.0
+            ge[j] = w_e[i] * re[j]
+            gi[j] = w_i[i] * ri[j]
+            pe[j] = uniform_draw(rs, j)
+            pi[j] = uniform_draw(rs, j)
             # the state just after a spike at t = 0: reset voltage, a full refractory period
-            x[i] = x_reset[i]
-            refr[i] = tau_ref[i]
+            x[j] = x_reset[i]
+            refr[j] = tau_ref[i]
         for k in range(n_settle + n_count):
             if mode == POISSON:
-                for i in range(N):
-                    ne[i] = poisson_draw(re[i] * dt, rs, i)
-                    ni[i] = poisson_draw(ri[i] * dt, rs, i)
+                for j in range(n):
+                    ne[j] = poisson_draw(re[j] * dt, rs, j)
+                    ni[j] = poisson_draw(ri[j] * dt, rs, j)
             else:
                 # the FPGA's accumulate-and-fire generator, as in encode_step
-                for i in range(N):
-                    p = pe[i] + re[i] * dt
+                for j in range(n):
+                    p = pe[j] + re[j] * dt
                     f = math.floor(p)
-                    pe[i] = p - f
-                    ne[i] = f
-                    p = pi[i] + ri[i] * dt
+                    pe[j] = p - f
+                    ne[j] = f
+                    p = pi[j] + ri[j] * dt
                     f = math.floor(p)
-                    pi[i] = p - f
-                    ni[i] = f
-            qif_block(x, ge, gi, refr, ne, ni, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
-                      tau_ref, x_reset, x_th, dt, spk, s_y, s_D, s_t)
-            for i in range(N):
-                if spk[i] > 0.0:
+                    pi[j] = p - f
+                    ni[j] = f
+            qif_block(x, ge, gi, refr, ne, ni, ae, je, ai, ji, c_x0, c_e_e, c_e_i, inv2tau,
+                      c_tau_m, c_tau_ref, c_x_reset, c_x_th, dt, spk, s_y, s_D, s_t)
+            for j in range(n):
+                if spk[j] > 0.0:
                     # qif_block leaves refr = tau_ref - (time since the crossing)
-                    _note_spike(i, (k + 1) * dt - tau_ref[i] + refr[i], k, n_settle, cnt,
+                    _note_spike(j, (k + 1) * dt - c_tau_ref[j] + refr[j], k, n_settle, cnt,
                                 t_first, t_last, t_prev)
-        for i in range(N):
-            out[m, i] = _interval_rate(cnt[i], t_first[i], t_last[i], t_prev[i], t_end,
-                                       n_count * dt)
+        for j in range(n):
+            out[m, live[j]] = _interval_rate(cnt[j], t_first[j], t_last[j], t_prev[j], t_end,
+                                             n_count * dt)
 
 
 @dataclass(frozen=True)
@@ -916,13 +994,14 @@ class NeurogridQIF(NeuronModel):
         return np.ascontiguousarray(np.vstack([ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
                                                tau_ref, x_reset, x_th]))
 
-    def measure(self, U, params, dt, n_settle, n_count, mode, seed, out) -> None:
+    def measure(self, U, params, dt, n_settle, n_count, mode, seed, out, prune=True) -> None:
         """Measured rates into out (P, N) at signed input rates U (P, N), from exact spike
-        times, through the encoder FPGA in `mode` (deterministic or Poisson)."""
+        times, through the encoder FPGA in `mode` (deterministic or Poisson). `prune` skips
+        the copies that provably never fire (same rates, see `qif_cannot_fire`)."""
         if dt > float(np.min(params["tau_ref"])):
             raise ValueError(f"tuning step {dt} s exceeds the shortest refractory period")
         _measure_qif(U, *self.kernel_params(params), float(dt), n_settle, n_count,
-                     mode_code(mode), seed, out)
+                     mode_code(mode), seed, out, bool(prune))
 
     def nengo_args(self, params: dict[str, np.ndarray]) -> dict:
         """`nengo_parts.NeurogridQIF`'s arguments: every parameter per neuron."""
