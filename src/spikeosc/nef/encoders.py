@@ -43,13 +43,17 @@ def basis_pursuit_select(A: np.ndarray, Y: np.ndarray, n_keep: int, alpha_ratio:
     mu = A.mean(axis=0)
     sd = A.std(axis=0)
     live = sd > 0
-    Z = np.zeros_like(A)
-    Z[:, live] = (A[:, live] - mu[live]) / sd[live]
+    # standardized in place, in the column order the coordinate descent reads (no copy there)
+    Z = np.empty(A.shape, order="F")
+    np.subtract(A, mu, out=Z)
+    np.divide(Z, np.where(live, sd, 1.0), out=Z)
+    Z[:, ~live] = 0.0
     ys = np.ptp(Y, axis=0)
     ys[ys == 0] = 1.0
     Yc = (Y - Y.mean(axis=0)) / ys
     n = A.shape[0]
-    alpha_max = np.max(np.linalg.norm(Z.T @ Yc, axis=1)) / n
+    corr = np.linalg.norm(Z.T @ Yc, axis=1) / n
+    alpha_max = np.max(corr)
     if alpha_max == 0:
         alpha_max = 1.0
     with warnings.catch_warnings():
@@ -57,7 +61,6 @@ def basis_pursuit_select(A: np.ndarray, Y: np.ndarray, n_keep: int, alpha_ratio:
         fit = MultiTaskLasso(alpha=alpha_ratio * alpha_max, fit_intercept=False,
                              max_iter=max_iter, tol=tol).fit(Z, Yc)
     rows = np.linalg.norm(fit.coef_.T, axis=1)
-    corr = np.linalg.norm(Z.T @ Yc, axis=1) / n
     # lexicographic: group-lasso row norm first, then correlation to break ties at zero
     order = np.lexsort((-corr, -rows))
     keep = np.sort(order[:n_keep])

@@ -79,13 +79,17 @@ def choose_reg(A: np.ndarray, Y: np.ndarray, regs=DEFAULT_REGS, folds: int = 5,
     Ys = Y / scale
     idx = rng.permutation(A.shape[0])
     parts = np.array_split(idx, folds)
+    # each fold's normal equations are the whole set's less its held-out rows (a fifth of the
+    # work of forming them from the training rows; equal to rounding)
+    G_all = A.T @ A
+    b_all = A.T @ Ys
     errs = np.zeros(len(regs))
     for k in range(folds):
         test = parts[k]
         train = np.concatenate([parts[j] for j in range(folds) if j != k])
-        At, Yt = A[train], Ys[train]
-        G = At.T @ At
-        b = At.T @ Yt
+        At, Ae = A[train], A[test]
+        G = G_all - Ae.T @ Ae
+        b = b_all - Ae.T @ Ys[test]
         amax = float(np.max(At)) if At.size else 0.0
         for r, reg in enumerate(regs):
             Gr = G.copy()
@@ -94,7 +98,7 @@ def choose_reg(A: np.ndarray, Y: np.ndarray, regs=DEFAULT_REGS, folds: int = 5,
                 d = scipy.linalg.cho_solve(scipy.linalg.cho_factor(Gr), b)
             except np.linalg.LinAlgError:
                 d = np.linalg.lstsq(Gr, b, rcond=None)[0]
-            mse = np.mean((A[test] @ d - Ys[test]) ** 2)
+            mse = np.mean((Ae @ d - Ys[test]) ** 2)
             if noise_t_avg is not None:
                 mse += np.mean(spike_noise_var(At, d, noise_t_avg, noise_mode))
             errs[r] += np.sqrt(mse)
