@@ -68,8 +68,8 @@ def _check_exact(exprs, pool_fns, inputs, box) -> None:
     pts = lo + (hi - lo) * rng.random((CHECK_POINTS, len(inputs)))
     for j, e in enumerate(exprs):
         total = sp.Add(*[fns[j] for fns in pool_fns if j in fns])
-        want = np.broadcast_to(np.asarray(sp.lambdify(inputs, e)(*pts.T), float), (CHECK_POINTS,))
-        got = np.broadcast_to(np.asarray(sp.lambdify(inputs, total)(*pts.T), float), (CHECK_POINTS,))
+        want = np.broadcast_to(np.asarray(sp.lambdify(inputs, e, docstring_limit=0)(*pts.T), float), (CHECK_POINTS,))
+        got = np.broadcast_to(np.asarray(sp.lambdify(inputs, total, docstring_limit=0)(*pts.T), float), (CHECK_POINTS,))
         if not np.allclose(got, want, rtol=1e-9, atol=1e-9):
             raise FactorizationError(f"internal error: pools do not sum to output {j} numerically")
 

@@ -202,7 +202,7 @@ class _Graph:
         n = len(next(iter(self.values.values())))
         if not names:
             return np.full(n, float(expr))
-        f = sp.lambdify([sp.Symbol(s) for s in names], expr, modules="numpy")
+        f = sp.lambdify([sp.Symbol(s) for s in names], expr, modules="numpy", docstring_limit=0)
         return np.broadcast_to(np.asarray(f(*[self.values[s] for s in names]), float), (n,)).copy()
 
     def _signal_of(self, term: sp.Expr) -> tuple[str, sp.Expr] | None:
@@ -592,7 +592,7 @@ def evaluate_graph(fz: Factorization, u: np.ndarray) -> np.ndarray:
             syms = [sp.Symbol(s) for s in p.domain]
             cols = [vals[s] for s in p.domain]
             for k, e in p.functions.items():
-                f = sp.lambdify(syms, sp.sympify(e), modules="numpy")
+                f = sp.lambdify(syms, sp.sympify(e), modules="numpy", docstring_limit=0)
                 acc[k] = acc[k] + np.broadcast_to(np.asarray(f(*cols), float), (len(u),))
     return np.stack([acc[o] for o in fz.outputs], axis=1)
 

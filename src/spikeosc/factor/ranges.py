@@ -25,7 +25,7 @@ def function_range(
         v = float(expr)
         return v, v
     d = len(symbols)
-    f = sp.lambdify(symbols, expr, modules="numpy")
+    f = sp.lambdify(symbols, expr, modules="numpy", docstring_limit=0)
     # Odd, so the grid holds the box centre, where cosines of symmetric joint ranges peak.
     per_dim = max(3, int(round(GRID_POINTS ** (1.0 / d))) | 1)
     axes = [np.linspace(lo, hi, per_dim) for lo, hi in box]

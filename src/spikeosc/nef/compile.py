@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+import numba
 import numpy as np
 import sympy
 
@@ -39,7 +40,7 @@ def pool_function(domain: tuple[str, ...], exprs) -> Callable[[np.ndarray], np.n
     if unknown:
         raise ValueError(f"sub-function uses {unknown}, which are not in the pool domain {list(domain)}")
     syms = [by_name.get(n, sympy.Symbol(n)) for n in domain]
-    fns = [sympy.lambdify(syms, e, modules="numpy") for e in exprs]
+    fns = [sympy.lambdify(syms, e, modules="numpy", docstring_limit=0) for e in exprs]
 
     def f(X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(X)
@@ -69,93 +70,161 @@ def decode_error_pct(Y_hat: np.ndarray, Y: np.ndarray, function_ranges: np.ndarr
     return 100.0 * np.sqrt(np.mean((Y_hat - Y) ** 2, axis=0)) / width
 
 
-def compile_pool(pool, **kwargs) -> CompiledPool:
-    """Build one pool; the steps are those of `compile_controller`."""
+class _PoolBuild:
+    """One pool's build, a method per step of `compile_controller` (steps 2-5, in order). The
+    pool draws from its own `rng` in that order, so the steps of several pools can interleave
+    (`_build_pools`) without changing a bit of any of them."""
+
+    def __init__(self, pool, *, neurons: int = 256, neuron: str = "qif",
+                 encoders: str = "basis-pursuit", tuning: str = "measured",
+                 rng: np.random.Generator, n_mesh: int = 10, reg: float | None = None,
+                 candidates: int = 4, n_test: int = 300, neuron_config: dict | None = None,
+                 tuning_kwargs: dict | None = None,
+                 noise_t_avg: float | None = DEFAULT_NOISE_T_AVG,
+                 noise_mode: str = "probabilistic"):
+        if neuron not in MODELS:
+            raise ValueError(f"unknown neuron {neuron!r}; expected one of {', '.join(MODELS)}")
+        if encoders not in ENCODER_METHODS:
+            raise ValueError(f"unknown encoders {encoders!r}; expected one of {', '.join(ENCODER_METHODS)}")
+        if tuning not in TUNING_METHODS:
+            raise ValueError(f"unknown tuning {tuning!r}; expected one of {', '.join(TUNING_METHODS)}")
+        if neurons < 1:
+            raise ValueError(f"neurons must be at least 1, got {neurons}")
+        self.model = MODELS[neuron](**(neuron_config or {}))
+        self.neurons, self.neuron, self.encoders, self.tuning = neurons, neuron, encoders, tuning
+        self.rng, self.reg, self.candidates, self.n_test = rng, reg, candidates, n_test
+        self.tk = dict(tuning_kwargs or {})
+        self.noise_t_avg, self.noise_mode = noise_t_avg, noise_mode
+        self.domain, self.lo, self.hi, self.outputs, self.exprs, self.fr = _pool_fields(pool)
+        # step 1: the mesh and the regression targets on it
+        self.f = pool_function(self.domain, self.exprs)
+        t0 = time.perf_counter()
+        self.S = mesh(len(self.domain), n_mesh)
+        self.Y = self.f(self._raw(self.S))
+        self.t_select = time.perf_counter() - t0
+
+    def _raw(self, s):
+        return self.lo + (s + 1.0) * 0.5 * (self.hi - self.lo)
+
+    def draw(self) -> None:
+        """Step 2a: the neurons' mismatch and encoders, or the candidates' and their closed-form
+        rates (numba's threads)."""
+        t0 = time.perf_counter()
+        model, rng, d = self.model, self.rng, len(self.domain)
+        if self.encoders == "basis-pursuit":
+            M = max(int(self.candidates) * self.neurons, self.neurons)
+            self.cand = model.sample(M, rng)
+            self.E = random_encoders(M, d, rng)
+            # screening uses closed-form rates: it ranks candidates, the kept ones are measured
+            self.A_c = response_matrix(model, self.cand, self.E, self.S, tuning="analytic")
+        else:
+            self.params = model.sample(self.neurons, rng)
+            self.E = random_encoders(self.neurons, d, rng)
+        self.t_select += time.perf_counter() - t0
+
+    def select(self) -> None:
+        """Step 2b: basis pursuit keeps `neurons` of the candidates (one core; the coordinate
+        descent releases the GIL)."""
+        if self.encoders != "basis-pursuit":
+            return
+        t0 = time.perf_counter()
+        keep, _ = basis_pursuit_select(self.A_c, self.Y, self.neurons)
+        self.params = {k: v[keep].copy() for k, v in self.cand.items()}
+        self.E = self.E[keep].copy()
+        del self.A_c, self.cand
+        self.t_select += time.perf_counter() - t0
+
+    def tune(self) -> None:
+        """Step 3: the response matrix on the mesh (numba's threads)."""
+        t0 = time.perf_counter()
+        self.seeds = self.rng.integers(0, 2**62, size=2)
+        self.A = response_matrix(self.model, self.params, self.E, self.S, tuning=self.tuning,
+                                 seed=int(self.seeds[0]), **self.tk)
+        self.t_tune = time.perf_counter() - t0
+
+    def solve(self) -> None:
+        """Step 4: the ridge and the decoders (one core; LAPACK releases the GIL)."""
+        self.reg_errs = None
+        if self.reg is None:
+            self.reg, self.reg_errs = choose_reg(self.A, self.Y, rng=self.rng,
+                                                 noise_t_avg=self.noise_t_avg,
+                                                 noise_mode=self.noise_mode)
+        self.dec = LstsqL2(reg=self.reg)(self.A, self.Y)
+
+    def score(self) -> CompiledPool:
+        """Step 5: the held-out error at random points inside the domain, rates measured the
+        same way (numba's threads); the built pool."""
+        t0 = time.perf_counter()
+        S_test = self.rng.uniform(-1.0, 1.0, size=(self.n_test, len(self.domain)))
+        A_test = response_matrix(self.model, self.params, self.E, S_test, tuning=self.tuning,
+                                 seed=int(self.seeds[1]), **self.tk)
+        t_test = time.perf_counter() - t0
+        A, dec, fr = self.A, self.dec, self.fr
+        err = decode_error_pct(A_test @ dec, self.f(self._raw(S_test)), fr)
+        info = {
+            "reg": float(self.reg),
+            "reg_validation": None if self.reg_errs is None else [float(e) for e in self.reg_errs],
+            "silent": int(np.sum(~np.any(A > 0, axis=0))),
+            "encoders": self.encoders,
+            "tuning": self.tuning,
+            "n_test": int(self.n_test),
+            "time_select_s": self.t_select,
+            "time_tuning_s": self.t_tune,
+            "time_test_s": t_test,
+            "train_error": [float(e) for e in decode_error_pct(A @ dec, self.Y, fr)],
+        }
+        return CompiledPool(domain=self.domain, lo=self.lo, hi=self.hi, outputs=self.outputs,
+                            functions=tuple(str(e) for e in self.exprs), function_ranges=fr,
+                            encoders=self.E, neuron=self.neuron, neuron_config=self.model.config(),
+                            params=self.params, decoders=dec, mesh=self.S, rates=A,
+                            decode_error=err, info=info)
+
+
+def _build_pools(builds: list[_PoolBuild], workers: int,
+                 progress: Callable[[int, int], None] | None = None) -> list[CompiledPool]:
+    """Run the steps of every build, one step for a group of pools at a time.
+
+    The steps on numba's threads (draw, tune, score) run one pool after another on this thread;
+    the one-core steps (select, solve: a third of a Neurobot build) run `workers` pools at once,
+    so the other cores are not idle there. Draw and select go `workers` pools at a time, as the
+    candidates' rates (8 MB a pool for 1024 candidates on 1000 points) are dropped after the
+    selection (FR3 has 135 pools). Each pool's arithmetic is the same either way.
+    """
+    from concurrent.futures import ThreadPoolExecutor
     from threadpoolctl import threadpool_limits
+
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+
+    def each(group, step, threads=False):
+        if threads and workers > 1 and len(group) > 1:
+            with ThreadPoolExecutor(min(workers, len(group))) as ex:
+                list(ex.map(step, group))
+        else:
+            for b in group:
+                step(b)
 
     # The matrices here are small (<= 1000 x 1024): multithreaded BLAS only adds thread
     # hand-offs, which cost 50x on a loaded machine (cho_factor 256: 3 ms alone, 200 ms
     # contended). The tuning kernel runs on numba's own threads.
     with threadpool_limits(limits=1, user_api="blas"):
-        return _compile_pool(pool, **kwargs)
+        for k in range(0, len(builds), workers):
+            group = builds[k:k + workers]
+            each(group, _PoolBuild.draw)
+            each(group, _PoolBuild.select, threads=True)
+        each(builds, _PoolBuild.tune)
+        each(builds, _PoolBuild.solve, threads=True)
+        out = []
+        for b in builds:
+            out.append(b.score())
+            if progress is not None:
+                progress(len(out), len(builds))
+    return out
 
 
-def _compile_pool(pool, *, neurons: int = 256, neuron: str = "qif", encoders: str = "basis-pursuit",
-                 tuning: str = "measured", rng: np.random.Generator, n_mesh: int = 10,
-                 reg: float | None = None, candidates: int = 4, n_test: int = 300,
-                 neuron_config: dict | None = None, tuning_kwargs: dict | None = None,
-                 noise_t_avg: float | None = DEFAULT_NOISE_T_AVG,
-                 noise_mode: str = "probabilistic") -> CompiledPool:
-    if neuron not in MODELS:
-        raise ValueError(f"unknown neuron {neuron!r}; expected one of {', '.join(MODELS)}")
-    if encoders not in ENCODER_METHODS:
-        raise ValueError(f"unknown encoders {encoders!r}; expected one of {', '.join(ENCODER_METHODS)}")
-    if tuning not in TUNING_METHODS:
-        raise ValueError(f"unknown tuning {tuning!r}; expected one of {', '.join(TUNING_METHODS)}")
-    if neurons < 1:
-        raise ValueError(f"neurons must be at least 1, got {neurons}")
-    model = MODELS[neuron](**(neuron_config or {}))
-    tk = dict(tuning_kwargs or {})
-    domain, lo, hi, outputs, exprs, fr = _pool_fields(pool)
-    d = len(domain)
-    f = pool_function(domain, exprs)
-
-    def raw(s):
-        return lo + (s + 1.0) * 0.5 * (hi - lo)
-
-    t0 = time.perf_counter()
-    S = mesh(d, n_mesh)
-    Y = f(raw(S))
-
-    # neurons: mismatch draws and encoders, chosen from candidates by basis pursuit if asked
-    if encoders == "basis-pursuit":
-        M = max(int(candidates) * neurons, neurons)
-        cand = model.sample(M, rng)
-        E = random_encoders(M, d, rng)
-        # screening uses closed-form rates: it ranks candidates, the kept ones are measured below
-        A_c = response_matrix(model, cand, E, S, tuning="analytic")
-        keep, _ = basis_pursuit_select(A_c, Y, neurons)
-        params = {k: v[keep].copy() for k, v in cand.items()}
-        E = E[keep].copy()
-    else:
-        params = model.sample(neurons, rng)
-        E = random_encoders(neurons, d, rng)
-    t_select = time.perf_counter() - t0
-
-    t1 = time.perf_counter()
-    seeds = rng.integers(0, 2**62, size=2)
-    A = response_matrix(model, params, E, S, tuning=tuning, seed=int(seeds[0]), **tk)
-    t_tune = time.perf_counter() - t1
-
-    reg_errs = None
-    if reg is None:
-        reg, reg_errs = choose_reg(A, Y, rng=rng, noise_t_avg=noise_t_avg, noise_mode=noise_mode)
-    dec = LstsqL2(reg=reg)(A, Y)
-
-    # held-out error: random points inside the domain, rates measured the same way
-    t2 = time.perf_counter()
-    S_test = rng.uniform(-1.0, 1.0, size=(n_test, d))
-    A_test = response_matrix(model, params, E, S_test, tuning=tuning, seed=int(seeds[1]), **tk)
-    t_test = time.perf_counter() - t2
-    err = decode_error_pct(A_test @ dec, f(raw(S_test)), fr)
-
-    silent = int(np.sum(~np.any(A > 0, axis=0)))
-    info = {
-        "reg": float(reg),
-        "reg_validation": None if reg_errs is None else [float(e) for e in reg_errs],
-        "silent": silent,
-        "encoders": encoders,
-        "tuning": tuning,
-        "n_test": int(n_test),
-        "time_select_s": t_select,
-        "time_tuning_s": t_tune,
-        "time_test_s": t_test,
-        "train_error": [float(e) for e in decode_error_pct(A @ dec, Y, fr)],
-    }
-    return CompiledPool(domain=domain, lo=lo, hi=hi, outputs=outputs,
-                        functions=tuple(str(e) for e in exprs), function_ranges=fr, encoders=E,
-                        neuron=neuron, neuron_config=model.config(), params=params, decoders=dec,
-                        mesh=S, rates=A, decode_error=err, info=info)
+def compile_pool(pool, **kwargs) -> CompiledPool:
+    """Build one pool; the steps are those of `compile_controller`."""
+    return _build_pools([_PoolBuild(pool, **kwargs)], workers=1)[0]
 
 
 def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
@@ -165,7 +234,7 @@ def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
                        tuning_dt: float = DEFAULT_DT, t_settle: float = DEFAULT_SETTLE,
                        t_window: float = DEFAULT_WINDOW, input_mode: str = "deterministic",
                        noise_t_avg: float | None = DEFAULT_NOISE_T_AVG,
-                       noise_mode: str = "probabilistic",
+                       noise_mode: str = "probabilistic", workers: int | None = None,
                        progress: Callable[[int, int], None] | None = None) -> CompiledController:
     """Compile every pool of `factorization` into spiking neurons.
 
@@ -184,6 +253,9 @@ def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
          unless given, and solve the L2 decoders on A.
       5. Score: measure the rates at n_test random points inside the domain the same way and
          report the RMSE of each decoded sub-function as a % of its range.
+    Each step runs for every pool before the next; the one-core steps (basis pursuit, step 4)
+    run `workers` pools at once (default: numba's thread count, the cores the measurement
+    uses). The result is the same bits for any `workers`.
     """
     if not factorization.pools:
         raise ValueError("the factorization has no pools")
@@ -192,17 +264,13 @@ def compile_controller(factorization, neurons: int = 256, neuron: str = "qif",
     if tuning == "measured":
         # input_mode is the encoder FPGA's; a current-fed model (LIF) ignores it
         tk = {"dt": tuning_dt, "t_settle": t_settle, "t_window": t_window, "input_mode": input_mode}
-    pools = []
-    n = len(factorization.pools)
-    for i, pool in enumerate(factorization.pools):
-        rng = np.random.default_rng([int(seed), i])
-        pools.append(compile_pool(pool, neurons=neurons, neuron=neuron, encoders=encoders,
-                                  tuning=tuning, rng=rng, n_mesh=n_mesh, reg=reg,
-                                  candidates=candidates, n_test=n_test,
-                                  neuron_config=neuron_config, tuning_kwargs=tk,
-                                  noise_t_avg=noise_t_avg, noise_mode=noise_mode))
-        if progress is not None:
-            progress(i + 1, n)
+    builds = [_PoolBuild(pool, neurons=neurons, neuron=neuron, encoders=encoders, tuning=tuning,
+                         rng=np.random.default_rng([int(seed), i]), n_mesh=n_mesh, reg=reg,
+                         candidates=candidates, n_test=n_test, neuron_config=neuron_config,
+                         tuning_kwargs=tk, noise_t_avg=noise_t_avg, noise_mode=noise_mode)
+              for i, pool in enumerate(factorization.pools)]
+    pools = _build_pools(builds, numba.get_num_threads() if workers is None else int(workers),
+                         progress)
     settings = {
         "neurons": int(neurons), "neuron": neuron, "encoders": encoders, "tuning": tuning,
         "n_mesh": int(n_mesh), "reg": reg, "candidates": int(candidates), "n_test": int(n_test),
