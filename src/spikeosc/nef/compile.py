@@ -25,6 +25,14 @@ from spikeosc.nef.tuning import (DEFAULT_DT, DEFAULT_SETTLE, DEFAULT_WINDOW, mes
 # and gives 0.92-1.02x; 0.1 s picks reg 0.1 (lower torque noise, but static error 4.5 %).
 DEFAULT_NOISE_T_AVG = 0.3
 
+# Memory the builds of one group of pools hold between drawing their basis-pursuit candidates and
+# selecting from them (their closed-form rates and the lasso's standardized copy). The larger the
+# group, the better the one-core selections share the cores: Neurobot seed 0's five lasso fits
+# take 0.09 / 0.04 / 0.08 / 0.05 / 0.13 s on one core, 0.25 s on two threads in one group (its
+# 80 MB) against 0.29 s in pairs. 128 MB is small beside any machine this runs on, and holds a
+# large robot (FR3: 135 pools) to 8 pools at a time.
+SELECT_GROUP_BYTES = 128 * 2**20
+
 ENCODER_METHODS = ("basis-pursuit", "random")
 TUNING_METHODS = ("measured", "analytic")
 
@@ -102,6 +110,9 @@ class _PoolBuild:
         self.S = mesh(len(self.domain), n_mesh)
         self.Y = self.f(self._raw(self.S))
         self.t_select = time.perf_counter() - t0
+        # what the candidates' rates and their standardized copy take until the selection
+        n_cand = max(int(candidates) * neurons, neurons) if encoders == "basis-pursuit" else 0
+        self.select_bytes = 2 * 8 * self.S.shape[0] * n_cand
 
     def _raw(self, s):
         return self.lo + (s + 1.0) * 0.5 * (self.hi - self.lo)
@@ -186,9 +197,10 @@ def _build_pools(builds: list[_PoolBuild], workers: int,
 
     The steps on numba's threads (draw, tune, score) run one pool after another on this thread;
     the one-core steps (select, solve: a third of a Neurobot build) run `workers` pools at once,
-    so the other cores are not idle there. Draw and select go `workers` pools at a time, as the
-    candidates' rates (8 MB a pool for 1024 candidates on 1000 points) are dropped after the
-    selection (FR3 has 135 pools). Each pool's arithmetic is the same either way.
+    so the other cores are not idle there. Draw and select go a group of pools at a time whose
+    candidates' rates (8 MB a pool for 1024 candidates on 1000 points, dropped after the
+    selection) fit in `SELECT_GROUP_BYTES` (FR3 has 135 pools). Each pool's arithmetic is the
+    same either way.
     """
     from concurrent.futures import ThreadPoolExecutor
     from threadpoolctl import threadpool_limits
@@ -208,8 +220,14 @@ def _build_pools(builds: list[_PoolBuild], workers: int,
     # hand-offs, which cost 50x on a loaded machine (cho_factor 256: 3 ms alone, 200 ms
     # contended). The tuning kernel runs on numba's own threads.
     with threadpool_limits(limits=1, user_api="blas"):
-        for k in range(0, len(builds), workers):
-            group = builds[k:k + workers]
+        groups, size = [[]], 0
+        for b in builds:
+            if groups[-1] and size + b.select_bytes > SELECT_GROUP_BYTES:
+                groups.append([])
+                size = 0
+            groups[-1].append(b)
+            size += b.select_bytes
+        for group in groups:
             each(group, _PoolBuild.draw)
             each(group, _PoolBuild.select, threads=True)
         each(builds, _PoolBuild.tune)
