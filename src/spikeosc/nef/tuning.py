@@ -12,8 +12,10 @@ How a rate is measured (the models' `measure`, kernels in `spikeosc.nef.neurons`
   0. Copies that provably never reach threshold get rate 0 without being stepped: a LIF whose
      current is below threshold, a QIF with inhibition alone whose voltage stays under its
      upper fixed point even at the least inhibition the feed can leave it (`qif_cannot_fire`
-     says why that is exact; 30 % of a Neurobot pool's copies, which made the measurement 18 %
-     faster). The rest run packed, each on its own, so no rate changes by a bit.
+     says why that is exact). On Neurobot's mesh (seeds 0-2) that is 24-32 % of a pool's
+     copies (40-50 % read silent), and the measurement takes 0.79-0.83 of the time of stepping
+     every copy (one thread, pools 0-4 of seed 0). The rest run packed, each on its own, so no
+     rate changes by a bit.
   1. Every copy starts in the state just after a spike at t = 0: reset voltage, a full
      refractory period, synaptic conductances at their mean for the point (what a preceding
      point of a slow sweep would leave behind), input phases at random.
