@@ -28,8 +28,8 @@ DEFAULT_NOISE_T_AVG = 0.3
 # Memory the builds of one group of pools hold between drawing their basis-pursuit candidates and
 # selecting from them (their closed-form rates and the lasso's standardized copy). The larger the
 # group, the better the one-core selections share the cores: Neurobot seed 0's five lasso fits
-# take 0.09 / 0.04 / 0.08 / 0.05 / 0.13 s on one core, 0.25 s on two threads in one group (its
-# 80 MB) against 0.29 s in pairs. 128 MB is small beside any machine this runs on, and holds a
+# took 0.09 / 0.04 / 0.08 / 0.05 / 0.13 s on one core (load average 2), so 0.25 s on two threads
+# in one group (its 80 MB) against 0.29 s in pairs. 128 MB is small beside any machine this runs on, and holds a
 # large robot (FR3: 135 pools) to 8 pools at a time.
 SELECT_GROUP_BYTES = 128 * 2**20
 
@@ -79,8 +79,9 @@ def decode_error_pct(Y_hat: np.ndarray, Y: np.ndarray, function_ranges: np.ndarr
 
 
 class _PoolBuild:
-    """One pool's build, a method per step of `compile_controller` (steps 2-5, in order). The
-    pool draws from its own `rng` in that order, so the steps of several pools can interleave
+    """One pool's build: the constructor is step 1 of `compile_controller`, then a method per
+    step (draw and select: step 2; tune: 3; solve: 4; score: 5), called in that order. The pool
+    draws from its own `rng` in that order, so the steps of several pools can interleave
     (`_build_pools`) without changing a bit of any of them."""
 
     def __init__(self, pool, *, neurons: int = 256, neuron: str = "qif",
