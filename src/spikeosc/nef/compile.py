@@ -197,8 +197,8 @@ def _build_pools(builds: list[_PoolBuild], workers: int,
     """Run the steps of every build, one step for a group of pools at a time.
 
     The steps on numba's threads (draw, tune, score) run one pool after another on this thread;
-    the one-core steps (select, solve: a fifth of a one-thread Neurobot build) run `workers` pools at once,
-    so the other cores are not idle there. Draw and select go a group of pools at a time whose
+    the one-core steps (select, solve: a fifth of a one-thread Neurobot build) run `workers`
+    pools at once, so the other cores are not idle there. Draw and select go a group of pools at a time whose
     candidates' rates (8 MB a pool for 1024 candidates on 1000 points, dropped after the
     selection) fit in `SELECT_GROUP_BYTES` (FR3 has 135 pools). Each pool's arithmetic is the
     same either way.
