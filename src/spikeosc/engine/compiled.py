@@ -50,6 +50,7 @@ from spikeosc.control.nullspace import PostureParams, posture_torque
 from spikeosc.control.osc import (AnalyticalParams, DampingParams, analytical_torque, damping_torque,
                                   task_force)
 from spikeosc.engine import mujoco_c as C
+from spikeosc.engine.borrow import borrow
 from spikeosc.engine.recorders import RasterParams
 from spikeosc.runtime import kernels
 from spikeosc.sim import physics
@@ -352,6 +353,14 @@ def _plant_step(mj, pl, st, k, b, tau, td, v):
                 st.qd[b, i] = np.nan
 
 
+# The same two functions inlined, for the robots on one thread (run_chunk's serial path): a call
+# passes the ~60 arrays of its named tuples as ~500 words on the stack, ~0.8 us per control step
+# of a Neurobot (measured, CPU time: loop / physics 1.51 -> 1.33 with borrowed arrays). One
+# source, two compilations; the parfor needs the called form.
+_control_robot_inline = numba.njit(inline="always")(_control_robot.py_func)
+_plant_step_inline = numba.njit(inline="always")(_plant_step.py_func)
+
+
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _control_parallel(k, k_net, mj, task, st, log, sc, c0, c1, c2, c3, c4, c5, ref, t0, t1, t2):
     # every argument a flat named tuple (what a parfor takes into its threads); the slots are
@@ -394,6 +403,9 @@ def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref
     """Control steps k_begin..k_end-1 of the episode; returns the next step to run (k_end, or
     the step after a stop, with State.stop filled). c: the controller's six slots, t: the host
     terms' MAX_TERMS slots; parallel: steps 2 and 4 with the robots on Numba's threads."""
+    # views without reference counts (`borrow`: the caller holds the arrays for this call)
+    mj, pl, task, guard, st, log, sc, c, ref, t, recs = borrow((mj, pl, task, guard, st, log, sc, c, ref,
+                                                                t, recs))
     B, n = st.qm.shape
     for k in range(k_begin, k_end):
         worst = physics.screen_readings(st.qm, st.qd, st.last_q, st.last_qd, st.run, st.faults,
@@ -407,7 +419,7 @@ def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref
                               ref, t[0], t[1], t[2])
         else:
             for b in range(B):
-                _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t[0], t[1], t[2])
+                _control_robot_inline(b, k, k_net, mj, task, st, log, sc, c, ref, t[0], t[1], t[2])
         st.counts[CALLS] += 1
         record_all(recs, k, c)
         for b in range(B):
@@ -419,7 +431,7 @@ def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref
             _plant_parallel(mj, pl, st, k, sc)
         else:
             for b in range(B):
-                _plant_step(mj, pl, st, k, b, sc.tau[b], sc.td[b], sc.v[b])
+                _plant_step_inline(mj, pl, st, k, b, sc.tau[b], sc.td[b], sc.v[b])
         st.counts[PLANT_STEPS] += 1
         if _state_bad(mj, guard, st, task.x_des[k]):
             st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k + 1, BAD_STATE, -1, -1
