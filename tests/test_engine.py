@@ -289,3 +289,38 @@ def test_exact_coordinate_maps_give_blas_bits():
             v = rng.normal(size=3) * 10.0 ** rng.integers(-8, 4)
             mine = np.array([sum((M[i, j] * v[j] for j in range(3)), 0.0) for i in range(3)])
             np.testing.assert_array_equal(mine, M @ v)
+
+
+def test_true_x_is_the_plants_own_kinematics(neurobot):
+    """The log's true x is MuJoCo's kinematics at the plant's qpos: the compiled backend reads it
+    from the first substep's forward pass, the Python backend computes it (Plant.site_x); the two
+    are equal bit for bit in every backend-equality test above. Against the q -> qpos round trip
+    of RobotModel.fk (the log's x before): the same bits where the coordinate map is the identity
+    (FR3), rounding level where it couples (Neurobot's q2 = qpos1 + qpos2)."""
+    (a, _), (b, _) = _both(lambda: _analytical_episode(neurobot, duration=0.2))
+    np.testing.assert_array_equal(a["x"], b["x"])
+    fk = neurobot.fk(b["q"].reshape(-1, 3)).reshape(b["x"].shape)
+    assert np.abs(b["x"] - fk).max() < 1e-15 and np.abs(b["x"] - b["x"][0]).max() > 1e-3
+    robot = RobotModel.builtin("fr3")
+    prof = robot_profile(robot)
+    home = np.asarray(prof.home)
+    log = engine.run(Episode(Plant(robot, prof.plant), AnalyticalController(robot), TaskPD(prof.gains),
+                             0.05, home, target=_ramp(robot.fk(home), T=0.05)), backend="compiled")
+    np.testing.assert_array_equal(log["x"], robot.fk(log["q"].reshape(-1, 7)).reshape(log["x"].shape))
+
+
+def test_rk4_plant_gives_x_from_its_own_kinematics_pass(neurobot):
+    """RK4's later stages overwrite the first substep's kinematics, so the compiled backend runs
+    a kinematics pass of its own there (`compiled.x_in_step`); the backends still agree."""
+    import mujoco
+
+    from spikeosc.engine.compiled import x_in_step
+
+    def episode():
+        ep = _analytical_episode(neurobot, duration=0.1)
+        ep.plant.model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+        return ep
+
+    assert not x_in_step(episode().plant.model) and x_in_step(Plant(neurobot).model)
+    (a, _), (b, _) = _both(episode)
+    _assert_same_logs(a, b, extra=("tau_ref",))

@@ -28,8 +28,8 @@ One control step k, for the B robots (the order of `run_loop`):
      more than MAX_FAULT_RUN steps in a row;
   2. per robot: host kinematics at the measured q (x, J, and Gamma_g or M where a component needs
      them), xdot = J qdot and f* (`control.osc.task_force`, TaskPD's law), the controller's
-     torque (timed), the host terms' torques added, the reference torque, the log (with the
-     true x, `RobotModel.fk` at the true q);
+     torque (timed), the host terms' torques added, the reference torque, the log (its true x,
+     `Plant.site_x`, is read in step 4 from the first substep's forward pass, `x_in_step`);
   3. the recorders; stop on a non-finite command;
   4. per robot: the plant (delivered torque, asymmetric friction, MuJoCo substeps, sensing,
      sensor faults from the plant's own random stream, drawn up front in its order);
@@ -64,7 +64,7 @@ def _tuple(name: str, fields: str) -> type:
 
 # The episode as data, a few named groups (fields documented where they are filled, `_groups`).
 Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr act A AT Ainv AinvT exact site nv "
-                  "nq nu gear substeps want_g want_m")
+                  "nq nu gear substeps want_g want_m x_in_step")
 PlantParams = _tuple("PlantParams", "limit_on limit motor_on tau_lin friction_on any_delta delta "
                                     "v_scale quantize_on res filter_on alpha period fault_on fault_u")
 Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref")
@@ -72,7 +72,7 @@ Guard = _tuple("Guard", "lo hi max_speed max_error max_fault_run")
 State = _tuple("State", "qm qd qd_est q_prev q_true qd_true last_q last_qd run faults readings "
                         "clipped clip_comp x ctrl_time counts stop")
 Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref")
-Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3")  # per robot
+Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3 fric")  # per robot
 Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
 
 MAX_TERMS = 3  # host-term slots: PostureTask and TaskDamping, and one more of either kind
@@ -260,15 +260,12 @@ def _host(mj, hb, q, x, J, G, M, jacp, full, bias, sc):
 
 
 @numba.njit(inline="always")
-def _site_x(mj, hb, q, out, sc):
-    """The end effector's position at coordinates q (RobotModel.fk): the log's true x."""
-    h = mj.host[hb]
-    hp = C.f64(h[C.QPOS], mj.nq)
-    _map(mj.Ainv, q, sc, mj.exact)
-    for i in range(sc.shape[0]):
-        hp[mj.qpos_adr[i]] = sc[i]
-    C.call_md(mj.fn[C.KIN], mj.m_host, h[C.DATA])
-    xs = C.f64(h[C.XPOS] + 24 * mj.site, 3)
+def _plant_x(mj, b, out):
+    """Robot b's end-effector position at the plant's present state into out: MuJoCo's
+    kinematics on the plant's own MjData (`Plant.site_x`; what its next mj_step computes)."""
+    p = mj.plant[b]
+    C.call_md(mj.fn[C.KIN], mj.m_plant, p[C.DATA])
+    xs = C.f64(p[C.XPOS] + 24 * mj.site, 3)
     for i in range(3):
         out[i] = xs[i]
 
@@ -307,15 +304,18 @@ def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
         log.q_meas[k, b, i] = st.qm[b, i]
     for i in range(n):
         log.q[k, b, i] = st.q_true[b, i]
-    _site_x(mj, hb, log.q[k, b], log.x[k, b], v)
+    if not mj.x_in_step:  # else the plant's first substep gives it (`_plant_step`)
+        _plant_x(mj, b, log.x[k, b])
     if task.has_ref:
         controller_torque((ref,), b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
 
 
 @numba.njit(cache=True, nogil=True)  # a call, not inlined: a parfor body must not see its writes (they were lost)
-def _plant_step(mj, pl, st, k, b, tau, td, v):
+def _plant_step(mj, pl, st, log, k, b, tau, td, v, fr):
     """Plant.step for robot b, then Plant._measure (with the pre-drawn sensor faults of step k);
-    td, v: (n,) scratch. Touches only robot b's rows and MjData."""
+    td, v: (n,) and fr: (3, n) scratch. Touches only robot b's rows and MjData. With mj.x_in_step the log's
+    true x of step k is read after the first substep: its forward pass has just run MuJoCo's
+    kinematics at the state the step started from, the state logged at step k."""
     n = mj.qpos_adr.shape[0]
     p = mj.plant[b]
     physics.delivered_torque(tau, pl.limit_on, pl.limit, pl.motor_on, pl.tau_lin, td)
@@ -330,14 +330,18 @@ def _plant_step(mj, pl, st, k, b, tau, td, v):
         for i in range(n):
             qf[mj.dof_adr[i]] = v[i]
     if pl.friction_on and pl.any_delta:
-        vd = np.empty(n)
+        vd, w, extra = fr[0], fr[1], fr[2]
         for i in range(n):
             vd[i] = pv[mj.dof_adr[i]]
-        extra = physics.asymmetric_friction(mj.A, mj.AT, vd, pl.delta, pl.v_scale)
+        physics.asymmetric_friction_into(mj.A, mj.AT, vd, pl.delta, pl.v_scale, w, extra)
         for i in range(n):
             qf[mj.dof_adr[i]] = extra[i] if mj.nu > 0 else v[i] + extra[i]
     for s in range(mj.substeps):
         C.call_md(mj.fn[C.STEP], mj.m_plant, p[C.DATA])
+        if s == 0 and mj.x_in_step:
+            xs = C.f64(p[C.XPOS] + 24 * mj.site, 3)
+            for i in range(3):
+                log.x[k, b, i] = xs[i]
     # the true state (Plant.q, Plant.qdot): sensed now, read by the guard and the next step's log
     q_true, qdot_true = st.q_true[b], st.qd_true[b]
     physics.coordinates_into(mj.A, C.f64(p[C.QPOS], mj.nq), mj.qpos_adr, q_true)
@@ -355,8 +359,8 @@ def _plant_step(mj, pl, st, k, b, tau, td, v):
 
 # The same two functions inlined, for the robots on one thread (run_chunk's serial path): a call
 # passes the ~60 arrays of its named tuples as ~500 words on the stack, ~0.8 us per control step
-# of a Neurobot (measured, CPU time: loop / physics 1.51 -> 1.33 with borrowed arrays). One
-# source, two compilations; the parfor needs the called form.
+# of a Neurobot (measured: loop / physics 1.51 -> 1.33 with borrowed arrays). One source, two
+# compilations; the parfor needs the called form.
 _control_robot_inline = numba.njit(inline="always")(_control_robot.py_func)
 _plant_step_inline = numba.njit(inline="always")(_plant_step.py_func)
 
@@ -370,9 +374,9 @@ def _control_parallel(k, k_net, mj, task, st, log, sc, c0, c1, c2, c3, c4, c5, r
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _plant_parallel(mj, pl, st, k, sc):
+def _plant_parallel(mj, pl, st, log, k, sc):
     for b in numba.prange(st.qm.shape[0]):
-        _plant_step(mj, pl, st, k, b, sc.tau[b], sc.td[b], sc.v[b])
+        _plant_step(mj, pl, st, log, k, b, sc.tau[b], sc.td[b], sc.v[b], sc.fric[b])
 
 
 @numba.njit(inline="always")
@@ -426,12 +430,15 @@ def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref
             for i in range(n):
                 if not np.isfinite(sc.tau[b, i]):
                     st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k + 1, BAD_COMMAND, b, i
+                    if mj.x_in_step:  # no plant step follows to give step k's x
+                        for r in range(B):
+                            _plant_x(mj, r, log.x[k, r])
                     return k + 1
         if parallel:
-            _plant_parallel(mj, pl, st, k, sc)
+            _plant_parallel(mj, pl, st, log, k, sc)
         else:
             for b in range(B):
-                _plant_step_inline(mj, pl, st, k, b, sc.tau[b], sc.td[b], sc.v[b])
+                _plant_step_inline(mj, pl, st, log, k, b, sc.tau[b], sc.td[b], sc.v[b], sc.fric[b])
         st.counts[PLANT_STEPS] += 1
         if _state_bad(mj, guard, st, task.x_des[k]):
             st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k + 1, BAD_STATE, -1, -1
@@ -533,6 +540,14 @@ def exact_map(Ainv: np.ndarray) -> bool:
                 and nz.sum(axis=1).max(initial=0) <= 2)
 
 
+def x_in_step(model) -> bool:
+    """Whether mj_step leaves the site positions of the state it started from (after its first
+    substep: the log's true x without a kinematics pass of its own). mj_step runs mj_forward at
+    the start state, then integrates: Euler and the implicit integrators compute no kinematics
+    after that; RK4 evaluates its later stages' states, which overwrite them."""
+    return int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
+
+
 def slots(ctrl) -> tuple:
     """A controller's compiled form as the six slots the loop takes (see `controller_torque`)."""
     if isinstance(ctrl, kernels.Network):
@@ -603,7 +618,7 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
             A, np.ascontiguousarray(A.T), Ainv,
             np.ascontiguousarray(Ainv.T), exact_map(Ainv), int(robot.site_id), int(m.nv), int(m.nq), int(m.nu),
             np.ascontiguousarray(m.actuator_gear[robot.actuator_ids, 0] if m.nu else np.ones(n), dtype=float),
-            int(plant.substeps), bool(want_g), bool(want_m))
+            int(plant.substeps), bool(want_g), bool(want_m), x_in_step(m))
     fault_on = cfg.sensor_fault_rate > 0
     fault_u = np.zeros((1, 1, 1))
     if fault_on:  # the plant's own stream, drawn in its order: one (B, n) uniform per step
@@ -632,7 +647,7 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     sc = Scratch(np.empty((B, 3, n)), np.zeros((B, n)), np.zeros((B, n, n)), np.empty((B, 3 * nv)),
                  np.empty((B, nv, nv)), np.empty((B, nv)), np.empty((B, 3)), np.empty((B, n)),
                  np.empty((B, n)), np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)),
-                 np.zeros((B, 2), dtype=np.int64), np.empty((B, n)), np.zeros(3))
+                 np.zeros((B, 2), dtype=np.int64), np.empty((B, n)), np.zeros(3), np.empty((B, 3, n)))
     empty = np.zeros((1, 1, 1))
     log["x"] = np.empty((steps, B, 3))
     lg = Log(log["q"], log["q_meas"], log["x"], log["f"], log["tau"], log.get("tau_ctrl", empty),

@@ -92,6 +92,7 @@ def run_loop(
         "x_des": x_des_log,
         "f": np.empty((steps, B, dim)),
         "tau": np.empty((steps, B, n)),
+        "x": np.empty((steps, B, 3)),  # the true end-effector position, `Plant.site_x`
     }
     if dim != 3:
         log["orientation_error"] = np.empty((steps, B))
@@ -147,6 +148,7 @@ def run_loop(
             log["tau_ctrl"][k] = tau
             tau = tau + sum(term(meas.q, meas.qdot, f) for term in host)
         log["q"][k] = plant.q
+        log["x"][k] = plant.site_x()
         log["q_meas"][k] = meas.q
         log["f"][k] = f
         log["tau"][k] = tau
@@ -164,7 +166,6 @@ def run_loop(
         if on_progress is not None and (k + 1) % progress_every == 0:
             on_progress(k + 1, steps)
     finish_log(log, stop, dt, faults, fault_readings, controller_time)
-    log["x"] = robot.fk(log["q"].reshape(-1, n)).reshape(len(log["t"]), B, 3)
     return log
 
 

@@ -85,18 +85,24 @@ def joint_force(AT, tau):
 
 
 @numba.njit(cache=True, nogil=True)
-def asymmetric_friction(A, AT, qvel_dof, delta, v_scale):
-    """Generalized force on the robot's dofs (n,) of the direction-dependent friction part.
+def asymmetric_friction_into(A, AT, qvel_dof, delta, v_scale, v, out):
+    """Generalized force on the robot's dofs (n,) of the direction-dependent friction part, into
+    out (v: (n,) scratch; the engine's compiled loop passes its own, allocating nothing).
 
     v = A qvel (the q velocities); w_i = -delta_i (1 - exp(-|v_i| / v_scale)), delta = (F+ - F-)/2;
     the force on the dofs is A^T w (AT is A.T, contiguous)."""
-    n = A.shape[0]
-    v = np.empty(n)
     matvec(A, qvel_dof, v)
-    for i in range(n):
+    for i in range(A.shape[0]):
         v[i] = -delta[i] * (1.0 - np.exp(-abs(v[i]) / v_scale))
-    out = np.empty(n)
     matvec(AT, v, out)
+
+
+@numba.njit(cache=True, nogil=True)
+def asymmetric_friction(A, AT, qvel_dof, delta, v_scale):
+    """`asymmetric_friction_into` as a new array (Plant.step)."""
+    n = A.shape[0]
+    out = np.empty(n)
+    asymmetric_friction_into(A, AT, qvel_dof, delta, v_scale, np.empty(n), out)
     return out
 
 

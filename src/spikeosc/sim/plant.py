@@ -198,6 +198,7 @@ class Plant:
         self.qdot_est = np.zeros((batch, n))  # velocity estimate
         self.time = 0.0
         self.fault_rng = np.random.default_rng(config.fault_seed)  # sensor-fault draws
+        self._kin = None  # scratch MjData of site_x, made when first asked for
 
     @staticmethod
     def _configured_model(robot: RobotModel, cfg: PlantConfig) -> mujoco.MjModel:
@@ -260,6 +261,24 @@ class Plant:
         out = np.empty((self.batch, self.robot.n))
         for b, d in enumerate(self.data):
             out[b] = physics.coordinates(self.robot.A, d.qvel, self.robot.dof_adr)
+        return out
+
+    def site_x(self) -> np.ndarray:
+        """The end effector's true position (B, 3) at each robot's present state: MuJoCo's
+        kinematics at the plant's own qpos (and mocap poses), on a scratch MjData so that the
+        plant's data is left as it is. Bit for bit what the next mj_step's forward pass puts in
+        the plant's site_xpos, which the engine's compiled backend reads instead; it equals
+        `robot.fk(self.q)` to rounding (fk maps q back to qpos through Ainv: exactly where the
+        coordinate map is a permutation, within ~1e-16 m for Neurobot's coupling)."""
+        if self._kin is None:
+            self._kin = mujoco.MjData(self.model)
+        k, out = self._kin, np.empty((self.batch, 3))
+        for b, d in enumerate(self.data):
+            k.qpos[:] = d.qpos
+            k.mocap_pos[:] = d.mocap_pos
+            k.mocap_quat[:] = d.mocap_quat
+            mujoco.mj_kinematics(self.model, k)
+            out[b] = k.site_xpos[self.robot.site_id]
         return out
 
     def _quantize(self, q: np.ndarray) -> np.ndarray:
