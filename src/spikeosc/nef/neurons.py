@@ -630,7 +630,14 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
         tr = r if r < dt else dt
         t = dt - tr
         refr[i] = r - tr
-        xs = x_reset[i] if r > 0.0 else x[i]
+        # both loads first, then the select: `x_reset[i] if r > 0.0 else x[i]` compiles to one
+        # load through a selected pointer, an indirect access that kept LLVM from vectorizing
+        # this loop. Vectorizing also needs the caller's error_model="numpy" (an inlined block
+        # takes its caller's model; "python" checks every division for zero): 15.5 -> 5.4 us
+        # per step of 1280 neurons, the same bits
+        xr = x_reset[i]
+        xo = x[i]
+        xs = xr if r > 0.0 else xo
         b = 1.0 + g_e + g_i
         D = x0[i] + g_e * e_e[i] + g_i * e_i[i] - 0.5 * b * b
         y = xs - b
@@ -641,7 +648,7 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
         num = y * q + 2.0 * D * hp
         den = q - y * hp
         odd = (w >= _POLE) | (w <= -9.0) | (den <= 0.0) | (num >= (x_th[i] - b) * den)
-        x[i] = (num / den + b) if t > 0.0 else x_reset[i]
+        x[i] = (num / den + b) if t > 0.0 else xr
         s_y[i] = y
         s_D[i] = D
         s_t[i] = t

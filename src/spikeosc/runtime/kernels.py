@@ -242,9 +242,14 @@ def robot_period(b, net, k0):
                      net.graph, k0)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def period_of_groups(b, inp, neu, dec, tr, fl, gr, k0):
-    """`robot_period` on the network's groups (a parfor passes flat tuples, not nested ones)."""
+    """`robot_period` on the network's groups (a parfor passes flat tuples, not nested ones).
+
+    error_model="numpy": the neuron steps inlined here (`runtime_step`) take this function's
+    error model, and Python's checks each float division for a zero divisor, a branch that kept
+    LLVM from vectorizing the QIF block (5 x 256 QIF, B = 100: 66 -> 39 us per robot-step, the
+    same bits). No division here can meet a zero divisor (dt > 0, ring and table lengths >= 1)."""
     if scale_inputs(inp.u, b, inp.in_idx, inp.in_dim, inp.lo, inp.inv_half_span, inp.s, inp.sat,
                     inp.nan):
         inp.bad_steps[b] += 1
