@@ -978,10 +978,9 @@ def runtime_step(kind, precision, S, D, P, rng, b, dt, input_mode, row, idx, lis
                         P[10], P[11], dt, row, D[5, b], D[6, b], D[7, b])
     cnt = 0
     if special > 0:  # only "special" neurons can have spiked
-        for i in range(row.shape[0]):
-            if row[i] > 0.0:
-                idx[cnt] = i
-                cnt += 1
+        for i in range(row.shape[0]):  # branch-free compaction, as in `lif_step_vec`
+            idx[cnt] = i
+            cnt += row[i] > 0.0
     return cnt
 
 

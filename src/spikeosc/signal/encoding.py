@@ -61,22 +61,28 @@ def poisson_draw(lam, rng_state, i):
 
 @njit(cache=True, nogil=True)
 def encode_step(rate_exc, rate_inh, phase_exc, phase_inh, rng_state, dt, mode, n_exc, n_inh):
-    """One step of the encoder FPGA for one pool; see the module docstring for the arguments."""
+    """One step of the encoder FPGA for one pool; see the module docstring for the arguments.
+
+    One loop per mode: with the Poisson draws' calls in the same loop body the deterministic
+    branch ran scalar (2.5 us per step of 1280 neurons); on its own it vectorizes."""
+    if mode == POISSON:
+        for i in range(rate_exc.shape[0]):
+            re = rate_exc[i] if rate_exc[i] > 0.0 else 0.0
+            ri = rate_inh[i] if rate_inh[i] > 0.0 else 0.0
+            n_exc[i] = poisson_draw(re * dt, rng_state, i)
+            n_inh[i] = poisson_draw(ri * dt, rng_state, i)
+        return
     for i in range(rate_exc.shape[0]):
         re = rate_exc[i] if rate_exc[i] > 0.0 else 0.0
         ri = rate_inh[i] if rate_inh[i] > 0.0 else 0.0
-        if mode == POISSON:
-            n_exc[i] = poisson_draw(re * dt, rng_state, i)
-            n_inh[i] = poisson_draw(ri * dt, rng_state, i)
-        else:
-            pe = phase_exc[i] + re * dt
-            ke = math.floor(pe)
-            phase_exc[i] = pe - ke
-            n_exc[i] = ke
-            pi = phase_inh[i] + ri * dt
-            ki = math.floor(pi)
-            phase_inh[i] = pi - ki
-            n_inh[i] = ki
+        pe = phase_exc[i] + re * dt
+        ke = np.floor(pe)  # a float: math.floor returns an int64, a conversion AVX2 cannot vectorize
+        phase_exc[i] = pe - ke
+        n_exc[i] = ke
+        pi = phase_inh[i] + ri * dt
+        ki = np.floor(pi)
+        phase_inh[i] = pi - ki
+        n_inh[i] = ki
 
 
 @njit(cache=True, nogil=True)
