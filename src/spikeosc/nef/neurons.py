@@ -587,6 +587,20 @@ def _qif_advance(y, D, t, tau):
 _POLE = 2.4674011002723395  # (pi/2)^2, the first pole of tan(sqrt(w)) / sqrt(w)
 
 
+@njit(cache=True, inline="always")
+def _qif_step_start(r, xo, xr, g_e, g_i, x0, e_e, e_i, dt):
+    """One neuron's step setup from its refractory time r, voltage xo, reset xr and the step's
+    conductances: (the refractory time served this step tr, the free time t = dt - tr, the
+    shift b, the discriminant D, the shifted start y). Both loops of `qif_block` call this, so a
+    special neuron's redo starts from the very bits of the first pass."""
+    tr = r if r < dt else dt
+    t = dt - tr
+    xs = xr if r > 0.0 else xo
+    b = 1.0 + g_e + g_i
+    D = x0 + g_e * e_e + g_i * e_i - 0.5 * b * b
+    return tr, t, b, D, xs - b
+
+
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
               tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t):
@@ -597,12 +611,9 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
       ae, ai   exp(-dt / tau_e), exp(-dt / tau_i)
       je, ji   w_e (1 - ae) / dt, w_i (1 - ai) / dt: conductance jump per input spike
       inv2tau  1 / (2 tau_m)
-      s_y, s_D, s_t   (N,) float64 scratch
+      s_y, s_D, s_t   (N,) float64 scratch (s_y holds the special neurons' list)
     Other arguments as in `qif_step`. `qif_step` and the tuning measurement both run this, so
     tuning and runtime share the dynamics bit for bit.
-
-    The first loop is branch-free so LLVM vectorizes it; the rare neurons that spike or sit
-    deep in inhibition (where the Pade form is not used) are redone exactly in a second loop.
 
     The flow of tau dy/dt = (y^2 + 2D)/2 over time t is the Moebius map
       y -> (y + 2D phi) / (1 - y phi),  phi = tan(sqrt(2D) h) / sqrt(2D),  h = t / (2 tau)
@@ -612,10 +623,20 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
     (yQ + 2D hP) / (Q - y hP), Q > 0 below the pole, so the spike test needs no division. A
     spike is a pole (Q - y hP <= 0, or w past the first pole of tan) or reaching y_t; only then
     is the exact crossing time computed.
+
+    Steps:
+      1. every neuron, branch-free so LLVM vectorizes it: the conductances decay and take the
+         step's input spikes; the Pade map advances the voltage. A "special" neuron -- one that
+         spikes, or sits so deep in inhibition (w <= -9) that the Pade form is not used -- keeps
+         its voltage and refractory time for step 3 and is marked in spiked;
+      2. the special neurons are listed in index order (a branch-free compaction: scanning for
+         them with a branch per neuron cost more than their whole exact redo);
+      3. each listed neuron is redone from the same start (`_qif_step_start`): the tanh form
+         deep in inhibition, else the exact crossing time, the reset and the refractory period.
     """
     n = x.shape[0]
     special = 0
-    for i in range(n):
+    for i in range(n):  # 1.
         # A conductance that gets no input spikes decays geometrically into subnormal floats
         # after a few seconds, and subnormal arithmetic made the step 4x slower (0.15 -> 0.6 ms
         # for the FR3 network after 3 s). Below 1e-200 it is flushed to zero: added to the O(1)
@@ -627,20 +648,13 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
         ge[i] = g_e
         gi[i] = g_i
         r = refr[i]
-        tr = r if r < dt else dt
-        t = dt - tr
-        refr[i] = r - tr
-        # both loads first, then the select: `x_reset[i] if r > 0.0 else x[i]` compiles to one
-        # load through a selected pointer, an indirect access that kept LLVM from vectorizing
-        # this loop. Vectorizing also needs the caller's error_model="numpy" (an inlined block
-        # takes its caller's model; "python" checks every division for zero): 15.5 -> 5.4 us
-        # per step of 1280 neurons, the same bits
+        # every operand loaded before any select: `x_reset[i] if r > 0.0 else x[i]` compiled to
+        # one load through a selected pointer, an indirect access that kept LLVM from
+        # vectorizing this loop. Vectorizing also needs the caller's error_model="numpy" (an
+        # inlined block takes its caller's model, and Python's checks every division for zero)
         xr = x_reset[i]
         xo = x[i]
-        xs = xr if r > 0.0 else xo
-        b = 1.0 + g_e + g_i
-        D = x0[i] + g_e * e_e[i] + g_i * e_i[i] - 0.5 * b * b
-        y = xs - b
+        tr, t, b, D, y = _qif_step_start(r, xo, xr, g_e, g_i, x0[i], e_e[i], e_i[i], dt)
         h = t * inv2tau[i]
         w = 2.0 * D * h * h
         hp = h * (135135.0 + w * (-17325.0 + w * (378.0 - w)))
@@ -648,37 +662,41 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
         num = y * q + 2.0 * D * hp
         den = q - y * hp
         odd = (w >= _POLE) | (w <= -9.0) | (den <= 0.0) | (num >= (x_th[i] - b) * den)
-        x[i] = (num / den + b) if t > 0.0 else xr
-        s_y[i] = y
-        s_D[i] = D
-        s_t[i] = t
+        xn = (num / den + b) if t > 0.0 else xr
+        x[i] = xo if odd else xn
+        refr[i] = r if odd else r - tr
         spiked[i] = 1.0 if odd else 0.0
         special += 1 if odd else 0
-    if special > 0:
-        for i in range(n):
-            if spiked[i] == 0.0:
+    if special == 0:
+        return 0
+    listed = s_y.view(np.int64)  # 2.
+    cnt = 0
+    for i in range(n):
+        listed[cnt] = i
+        cnt += spiked[i] > 0.0
+    for k in range(cnt):  # 3.
+        i = listed[k]
+        r = refr[i]
+        tr, t, b, D, y = _qif_step_start(r, x[i], x_reset[i], ge[i], gi[i], x0[i], e_e[i],
+                                         e_i[i], dt)
+        refr[i] = r - tr
+        yt = x_th[i] - b
+        h = t * inv2tau[i]
+        if 2.0 * D * h * h <= -9.0:
+            kk = math.sqrt(-2.0 * D)
+            hp = math.tanh(kk * h) / kk
+            num = y + 2.0 * D * hp
+            den = 1.0 - y * hp
+            if den > 0.0 and num < yt * den:
+                x[i] = num / den + b
+                spiked[i] = 0.0
                 continue
-            y = s_y[i]
-            D = s_D[i]
-            t = s_t[i]
-            b = 1.0 + ge[i] + gi[i]
-            yt = x_th[i] - b
-            h = t * inv2tau[i]
-            if 2.0 * D * h * h <= -9.0:
-                k = math.sqrt(-2.0 * D)
-                hp = math.tanh(k * h) / k
-                num = y + 2.0 * D * hp
-                den = 1.0 - y * hp
-                if den > 0.0 and num < yt * den:
-                    x[i] = num / den + b
-                    spiked[i] = 0.0
-                    continue
-            t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
-            if t_hit > t:
-                t_hit = t
-            x[i] = x_reset[i]
-            left = tau_ref[i] - (t - t_hit)
-            refr[i] = left if left > 0.0 else 0.0
+        t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
+        if t_hit > t:
+            t_hit = t
+        x[i] = x_reset[i]
+        left = tau_ref[i] - (t - t_hit)
+        refr[i] = left if left > 0.0 else 0.0
     return special
 
 
