@@ -641,28 +641,33 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
         # after a few seconds, and subnormal arithmetic made the step 4x slower (0.15 -> 0.6 ms
         # for the FR3 network after 3 s). Below 1e-200 it is flushed to zero: added to the O(1)
         # terms it multiplies, it changes no bit of any result.
+        # Every load comes before every store, and each operand is loaded before any select:
+        #  - `x_reset[i] if r > 0.0 else x[i]` compiled to one load through a selected pointer,
+        #    an indirect access that kept LLVM from vectorizing this loop (vectorizing also
+        #    needs the caller's error_model="numpy": an inlined block takes its caller's model,
+        #    and Python's checks every division for zero);
+        #  - the runtime's state rows sit a multiple of 4 KiB apart (S is (rows, B, N)), so a
+        #    load issued after a store to another row at the same index waits on a false
+        #    dependency (4K aliasing): stores first made the in-kernel step ~25 % slower.
+        r = refr[i]
+        xr = x_reset[i]
+        xo = x[i]
         g_e = ge[i] * ae[i] + n_exc[i] * je[i]
         g_i = gi[i] * ai[i] + n_inh[i] * ji[i]
         g_e = g_e * (g_e > 1e-200)
         g_i = g_i * (g_i > 1e-200)
-        ge[i] = g_e
-        gi[i] = g_i
-        r = refr[i]
-        # every operand loaded before any select: `x_reset[i] if r > 0.0 else x[i]` compiled to
-        # one load through a selected pointer, an indirect access that kept LLVM from
-        # vectorizing this loop. Vectorizing also needs the caller's error_model="numpy" (an
-        # inlined block takes its caller's model, and Python's checks every division for zero)
-        xr = x_reset[i]
-        xo = x[i]
         tr, t, b, D, y = _qif_step_start(r, xo, xr, g_e, g_i, x0[i], e_e[i], e_i[i], dt)
         h = t * inv2tau[i]
+        xt = x_th[i]
         w = 2.0 * D * h * h
         hp = h * (135135.0 + w * (-17325.0 + w * (378.0 - w)))
         q = 135135.0 + w * (-62370.0 + w * (3150.0 - 28.0 * w))
         num = y * q + 2.0 * D * hp
         den = q - y * hp
-        odd = (w >= _POLE) | (w <= -9.0) | (den <= 0.0) | (num >= (x_th[i] - b) * den)
+        odd = (w >= _POLE) | (w <= -9.0) | (den <= 0.0) | (num >= (xt - b) * den)
         xn = (num / den + b) if t > 0.0 else xr
+        ge[i] = g_e
+        gi[i] = g_i
         x[i] = xo if odd else xn
         refr[i] = r if odd else r - tr
         spiked[i] = 1.0 if odd else 0.0
