@@ -338,9 +338,14 @@ def bench_loop(quick, log, cache):
     comp = {n: _neurobot_compiled(robot, n, cache, log) for n in ("lif", "qif")}
     # the reference Python loop, for the speedup
     x0 = robot.fk(np.zeros(3))
+
+    def python_loop(sim_s):
+        run_loop(Plant(robot), AnalyticalController(robot), TaskPD(Gains()), lambda t: x0 + 0 * t[:, None],
+                 sim_s, np.zeros(3))
+
+    python_loop(0.01)  # first call: imports and the plant's compiled functions (0.1x real time if timed)
     t0 = time.perf_counter()
-    run_loop(Plant(robot), AnalyticalController(robot), TaskPD(Gains()), lambda t: x0 + 0 * t[:, None],
-             0.3, np.zeros(3))
+    python_loop(0.3)
     rows.append({"loop": "run_loop (Python)", "controller": "analytical", "B": 1,
                  "real_time_factor": 0.3 / (time.perf_counter() - t0)})
     r = _loop_case(robot, None, None, 1, 1.0, R, analytical=True)
