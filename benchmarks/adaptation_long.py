@@ -59,7 +59,7 @@ def plot(png: str, files: list[str]) -> None:
         b = doc["blocks"]
         t = [x["t_s"] for x in b]
         cfg = doc["config"]
-        label = f"decay {cfg['decay']:g}/s" + (f", still_speed {cfg['still_speed']:g}" if cfg.get("still_speed") else "")
+        label = f"kappa {cfg.get('learning_rate', 5.0):g}/s, decay {cfg['decay']:g}/s" + (f", still_speed {cfg['still_speed']:g}" if cfg.get("still_speed") else "")
         c = f"C{i}"
         axs[0].plot(t, [x["decoder_norm"] for x in b], "o-", color=c, ms=3, label=label)
         axs[1].plot(t, [np.linalg.norm(x["function_rms_nm"]) for x in b], "o-", color=c, ms=3, label=label)

@@ -72,7 +72,7 @@ def reach(
     adapt: bool = typer.Option(False, "--adapt", help="add the adaptive spiking pool (PES from the PD's "
                                "command; --controller neural); its learned decoders are saved in "
                                "OUT/controller.npz, and a --controller-file with learned decoders starts from them"),
-    adapt_rate: float = typer.Option(None, "--adapt-rate", help="the adaptive pool's learning rate kappa (1/s), default 5"),
+    adapt_rate: float = typer.Option(None, "--adapt-rate", help="the adaptive pool's learning rate kappa (1/s), default 15"),
     adapt_neurons: int = typer.Option(None, "--adapt-neurons", help="neurons of a new adaptive pool, default 1000"),
     adapt_velocity: bool = typer.Option(False, "--adapt-velocity", help="qdot among a new adaptive pool's inputs "
                                         "(default q alone; see AdaptiveConfig.velocity)"),

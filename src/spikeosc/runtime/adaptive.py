@@ -63,14 +63,24 @@ class AdaptiveConfig:
     neuron        the neuron model's name; None: the robot's controller model (the compiled
                   file's), or "qif" (Neurogrid's) where there is no file.
     learning_rate kappa [1/s], the rate at which the learned torque follows the PD's residual
-                  command (module docstring, step 5): at a held state PES acts as an integral
-                  term of gain kappa kp beside the PD. The PD (kp 60 N/m, kv 24 N s/m, task
-                  inertia up to 2.4 kg on Neurobot) plus an integrator is stable while kappa <
-                  kv / lambda_max = 10/s, less the filter's and the transport's delay. Measured
-                  (Neurobot, friction, seed 0, 6 reaches, `tune` runs of issue 16): kappa 5 holds
-                  at 0.72/0.50/0.40 mm (x/y/z, fixed neural 1.93/1.68/1.97); 7 and 10 grow
-                  oscillations over the reaches (torques up to 5.7 and 12.8 N m, holds back up
-                  to 1.2 and 1.8 mm); 20 is unstable. 5/s is the largest that stayed stable.
+                  command (module docstring, step 5): at a held state PES integrates the PD's
+                  command u = J^T (kp e - kv xdot), an integral term beside the PD. Without
+                  delays that loop is stable at any kappa on Neurobot (Routh: kv^2 >= Lambda kp
+                  in every direction, Lambda <= 4.5 kg); the network's 20 ms filter and 2 ms
+                  latency bound it: a linear model of one task axis at a hold
+                  (`benchmarks/adaptation_margin.py`) puts the bound at 34/s at the lightest task
+                  inertia (0.51 kg), 68-72/s from 1.5 kg up. Measured (Neurobot, friction plant,
+                  seed 0, 20 test reaches after 60 s, docs/adaptation.md round 4), hold x/y/z:
+                  kappa 5: 0.60/0.47/0.57 mm, 10: 0.26/0.36/0.41, 15: 0.33/0.18/0.22, 20:
+                  0.17/0.20/0.34; 30: 0.30/0.42/0.81 (the per-reach median doubles, 1.03 mm
+                  against 0.45-0.47 at 15 and 20); 40 diverges. 15/s is half the smallest rate
+                  that degraded and 2.2x under the model's bound. (A static offset is learned
+                  within ~1/kappa at any of these rates; what a faster integrator removes as
+                  well is the slow part of the network's torque noise, which is what sets the
+                  hold offset with the pool on: docs/adaptation.md, round 2.) On 3 seeds x 20 it
+                  holds 5.8/8.4/7.3x below the fixed neural controller. (Issue 16's first runs, with a pool over q and qdot and no leak,
+                  grew oscillations at 7 and 10/s: that pool learned the velocity estimate's
+                  noise, `velocity` below, not a rate limit.)
     filter_tau    host filter of each neuron's spikes [s]: the network's 20 ms
                   (`runtime.controller.DEFAULT_FILTER_TAU`), chosen by its reaching sweep; the
                   activities then carry the same delay as the controller's torques.
@@ -89,7 +99,7 @@ class AdaptiveConfig:
                   states stays about the same. The leak pulls every direction back at >= decay,
                   so the decoders settle within a few 1/decay (their steady state is the ridge-
                   regularized least-squares fit of the training signal), and at a held state
-                  the PD is left decay / kappa = 0.4 % of the learned torque to push.
+                  the PD is left decay / kappa of the learned torque to push (0.13 % at 15/s).
                   Measured (Neurobot, friction, seed 0, `benchmarks/adaptation_long.py`, blocks
                   of 10 reaches = 60 s, docs/adaptation.md): decay 0, ||D|| 7.2e-5, 9.9e-5,
                   1.31e-4, 1.63e-4, 1.83e-4, 2.16e-4 N m/Hz after 1-6 blocks (+3e-5 a block),
@@ -98,7 +108,10 @@ class AdaptiveConfig:
                   decay 0.02, 10 blocks (10 minutes), ||D|| between 3.7e-5 and 6.4e-5 (means
                   of the two halves 4.7e-5 and 5.2e-5), largest torque 0.40/0.30/0.46 N m,
                   holds 0.63/0.53/0.61 mm per axis over blocks 2-6 against 0.70/0.64/0.62 with
-                  decay 0. 1/0.02 = 50 s, 8 reaches: long against the 0.2 s in which the PD's
+                  decay 0 (all at kappa 5); at kappa 15, 10 minutes, ||D|| 2.9e-4 to 3.8e-4
+                  (halves 3.33 / 3.51e-4: the weaker ridge, decay / kappa, lets it settle 6-7x
+                  larger), largest torque 1.08/0.62/1.24 N m, block holds 0.20-0.35 mm.
+                  1/0.02 = 50 s, 8 reaches: long against the 0.07-0.2 s in which the PD's
                   residual is learned, short against 10 minutes. (The first design, pool over
                   q and qdot, kappa 5, decay 0.05, grew as well: there the pool learned the
                   velocity estimate's noise, `velocity` below.)
@@ -130,7 +143,7 @@ class AdaptiveConfig:
 
     neurons: int = 1000
     neuron: str | None = None
-    learning_rate: float = 5.0
+    learning_rate: float = 15.0
     filter_tau: float = DEFAULT_FILTER_TAU
     speed_range: float = 0.5
     decay: float = 0.02
