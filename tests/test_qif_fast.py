@@ -103,3 +103,40 @@ def test_qif_block_equals_a_one_pass_loop_in_every_branch():
             assert np.sum((refr > 0) & (refr < dt) & (spk_a > 0)) > 0
         n_exc = rng.poisson(0.3, n).astype(float)
         n_inh = rng.poisson(0.3, n).astype(float)
+
+
+@njit(error_model="numpy")
+def _block_listing(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+                   tau_ref, x_reset, x_th, dt, spiked, s_y):
+    n = x.shape[0]
+    return qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+                     tau_ref, x_reset, x_th, dt, spiked, s_y, np.empty(n), np.empty(n))
+
+
+def test_qif_block_leaves_its_special_neurons_listed_for_the_spike_list():
+    # runtime_step takes the decoder's spike list (index order) from the special neurons that
+    # qif_block leaves listed in s_y, instead of scanning every neuron: the spikes must all be
+    # there, in index order, among neurons that were special (some deep-inhibition ones not
+    # spiking), on states with spikes, refractory ends and deep inhibition
+    rng = np.random.default_rng(5)
+    n, dt = 3000, 5e-4
+    x0 = rng.lognormal(np.log(0.6), 1.3, n)
+    w_e, w_i = rng.lognormal(np.log(5e-4), 0.8, n), rng.lognormal(np.log(1.5e-3), 0.8, n)
+    tau_m, tau_ref = rng.lognormal(np.log(1.5e-3), 0.15, n), rng.lognormal(np.log(1e-3), 0.15, n)
+    ae, je, ai, ji, inv2tau = qif_constants(w_e, w_i, np.full(n, 5e-3), np.full(n, 5e-3), tau_m, dt)
+    const = (ae, je, ai, ji, x0, np.full(n, 6.0), np.full(n, -1.0), inv2tau, tau_m, tau_ref,
+             np.zeros(n), np.full(n, 20.0))
+    x, ge = rng.uniform(-1.0, 19.5, n), rng.uniform(0.0, 2.0, n)
+    gi = rng.choice([0.0, 0.5, 40.0], n)
+    refr = rng.choice([0.0, 0.0, 2e-4, 8e-4, 3e-3], n)
+    spk, s_y = np.zeros(n), np.full(n, np.nan)
+    quiet_specials = 0
+    for step in range(10):
+        n_exc = rng.poisson(0.3, n).astype(float)
+        n_inh = rng.poisson(0.3, n).astype(float)
+        count = _block_listing(x, ge, gi, refr, n_exc, n_inh, *const, dt, spk, s_y)
+        listed = s_y.view(np.int64)[:count]
+        assert np.all(np.diff(listed) > 0) and (count == 0 or (listed[0] >= 0 and listed[-1] < n))
+        assert np.array_equal(listed[spk[listed] > 0], np.flatnonzero(spk)), f"step {step}"
+        quiet_specials += int(np.sum(spk[listed] == 0))
+    assert np.flatnonzero(spk).size > 50 and quiet_specials > 50  # both kinds were listed

@@ -628,11 +628,13 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
     """The QIF pool update with the per-neuron step constants precomputed (for a fixed dt).
 
     qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
-              tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t) -> number of special neurons
+              tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t) -> n_special, the number of
+              special neurons
       ae, ai   exp(-dt / tau_e), exp(-dt / tau_i)
       je, ji   w_e (1 - ae) / dt, w_i (1 - ai) / dt: conductance jump per input spike
       inv2tau  1 / (2 tau_m)
-      s_y, s_D, s_t   (N,) float64 scratch (s_y holds the special neurons' list)
+      s_y, s_D, s_t   (N,) float64 scratch; on return s_y.view(np.int64)[:n_special] lists the
+                      special neurons in index order (`runtime_step` finds the spikes there)
     Other arguments as in `qif_step`. `qif_step` and the tuning measurement both run this, so
     tuning and runtime share the dynamics bit for bit.
 
@@ -1078,11 +1080,15 @@ def runtime_step(kind, precision, S, D, P, rng, b, dt, input_mode, row, idx, lis
     special = qif_block(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b],
                         P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
                         P[10], P[11], dt, row, D[5, b], D[6, b], D[7, b])
+    # Only special neurons can have spiked, and qif_block leaves them listed in index order
+    # in D[5, b]: the spike list (index order, the decoder's draw order) is compacted from
+    # those ~6 % of N, not from a second scan of all N (0.5 us of a 1280-neuron step).
+    listed = D[5, b].view(np.int64)
     cnt = 0
-    if special > 0:  # only "special" neurons can have spiked
-        for i in range(row.shape[0]):  # branch-free compaction, as in `lif_step_vec`
-            idx[cnt] = i
-            cnt += row[i] > 0.0
+    for k in range(special):  # branch-free compaction, as in `lif_step_vec`
+        i = listed[k]
+        idx[cnt] = i
+        cnt += row[i] > 0.0
     return cnt
 
 
