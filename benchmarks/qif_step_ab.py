@@ -11,11 +11,12 @@ Steps:
   1. Build (or load --controller) the Neurobot QIF controller and load it into both trees.
   2. Network alone: a NeuralController per tree (B robots, dt 0.5 ms, 1 ms control period,
      probabilistic decode, one thread), each robot's (q, f) held at a random value as in
-     `spikeosc bench --only network`; chunks of 10 control periods, the trees taking turns,
-     timed by thread CPU time. Median us per robot-step (one robot, one 1 ms period) of
+     `spikeosc bench --only network`; chunks of 10 control periods, the trees taking turns
+     (each first in every other round: the second of a pair ran ~1 % faster), timed by thread
+     CPU time. Median us per robot-step (one robot, one 1 ms period) of
      `--chunks` chunks per tree, and the two trees' torques compared bit for bit at the end.
   3. Closed loop on the engine's compiled backend (MuJoCo plant, TaskPD, the network; B robots
-     on one thread, 0.05 s per run), the trees taking turns, thread CPU time; median of --loops
+     on one thread, 0.05 s per run), the trees taking turns as in 2, thread CPU time; median of --loops
      runs per tree, and the runs' logged torques compared bit for bit.
   4. Print the medians, the new / old ratios and the load averages seen.
 Numbers, not pass/fail.
@@ -95,8 +96,9 @@ def main() -> None:
         for _ in range(20):  # compile (or load the cache), leave the start transient
             ctrl[n](q, f)
     net = {n: [] for n in trees}
-    for _ in range(a.chunks):
-        for n in trees:
+    names = list(trees)
+    for c in range(a.chunks):
+        for n in names[:: 1 if c % 2 == 0 else -1]:  # each tree first in every other round
             t0 = time.thread_time()
             for _ in range(per_chunk):
                 ctrl[n](q, f)
@@ -128,8 +130,8 @@ def main() -> None:
 
         once(0.02)
         runs[n] = once
-    for _ in range(a.loops):
-        for n in trees:
+    for c in range(a.loops):
+        for n in names[:: 1 if c % 2 == 0 else -1]:
             t0 = time.thread_time()
             logs[n] = runs[n](0.05)
             loop[n].append((time.thread_time() - t0) / (50 * B) * 1e6)
