@@ -12,7 +12,7 @@ Steps:
   2. Network alone: a NeuralController per tree (B robots, dt 0.5 ms, 1 ms control period,
      probabilistic decode, one thread), each robot's (q, f) held at a random value as in
      `spikeosc bench --only network`; chunks of 10 control periods, the trees taking turns
-     (each first in every other round: the second of a pair ran ~1 % faster), timed by thread
+     (each first in every other round, so neither always runs second), timed by thread
      CPU time. Median us per robot-step (one robot, one 1 ms period) of
      `--chunks` chunks per tree, and the two trees' torques compared bit for bit at the end.
   3. Closed loop on the engine's compiled backend (MuJoCo plant, TaskPD, the network; B robots
