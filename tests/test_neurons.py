@@ -247,3 +247,25 @@ def test_qif_step_matches_exact_flow_over_one_step():
             assert abs(st["x"][i] - exact) <= 1e-5 * max(1.0, abs(exact))
             checked += 1
     assert checked > 500
+
+
+def test_qif_refractory_draws_are_floored_at_the_step_and_measurable():
+    """A refractory draw below the 0.5 ms step (4.6 sigma, ~2e-6 of draws) is raised to the
+    floor, every other draw is the plain lognormal of the same stream, and the measurement
+    that refused such a pool now runs (it crashed the FR3's 256-neuron pose build at seed 1)."""
+    from spikeosc.nef.tuning import measured_rates
+
+    m = NeurogridQIF()
+    n = 2_000_000
+    p = m.sample(n, np.random.default_rng(1))
+    z = np.random.default_rng(1).standard_normal((7, n))  # the draws in sample()'s order
+    raw = m.tau_ref * np.exp(m.sigma_tau * z[6])
+    low = raw < m.TAU_REF_FLOOR
+    assert low.sum() >= 1  # the stream has such draws; they are floored, the rest untouched
+    assert np.all(p["tau_ref"][low] == m.TAU_REF_FLOOR)
+    np.testing.assert_array_equal(p["tau_ref"][~low], raw[~low])
+    i = np.flatnonzero(low)[:1]
+    pool = {k: v[i] for k, v in p.items()}
+    U = np.full((3, 1), 1.0) * np.array([[-800.0], [0.0], [800.0]])
+    r = measured_rates(m, pool, U, dt=5e-4, seed=0)
+    assert r.shape == (3, 1) and np.all(np.isfinite(r)) and np.all(r >= 0)

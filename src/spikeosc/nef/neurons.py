@@ -925,7 +925,11 @@ class NeurogridQIF(NeuronModel):
     Scalars (medians of the per-neuron lognormal mismatch draws where a sigma is given; sigmas
     are of log values):
       tau_m     membrane time constant [s], default 1.5 ms, sigma_tau
-      tau_ref   refractory period [s], default 1 ms, sigma_tau
+      tau_ref   refractory period [s], default 1 ms, sigma_tau; draws below TAU_REF_FLOOR =
+                0.5 ms are raised to it: the network and its tuning step at dt = 0.5 ms, and a
+                step holds at most one spike, so tau_ref >= dt (`measure` refuses a shorter
+                one). The floor is 4.6 sigma below the median: 1.9e-6 of the draws, about one
+                neuron in 500,000 (the FR3's 171 x 256-neuron pose network met one at seed 1)
       tau_e, tau_i  synaptic time constants [s], default 5 ms, sigma_tau
       x0        bias [1] (rheobase is 0.5), default median 0.6, sigma_x0 = 1.3, so about a
                 third of the neurons are below rheobase at zero drive
@@ -958,6 +962,7 @@ class NeurogridQIF(NeuronModel):
     name: str = "qif"
 
     KIND = 1
+    TAU_REF_FLOOR = 5e-4  # [s], the class docstring's tau_ref
     # soma voltage [1], excitatory / inhibitory conductances [leak units], refractory time [s]
     STATE = ("x", "ge", "gi", "refr")
     KERNEL_PARAMS = ("x0", "w_e", "w_i", "tau_e", "tau_i", "tau_m", "tau_ref",
@@ -988,7 +993,7 @@ class NeurogridQIF(NeuronModel):
             "tau_e": logn(self.tau_e, self.sigma_tau),
             "tau_i": logn(self.tau_i, self.sigma_tau),
             "tau_m": logn(self.tau_m, self.sigma_tau),
-            "tau_ref": logn(self.tau_ref, self.sigma_tau),
+            "tau_ref": np.maximum(logn(self.tau_ref, self.sigma_tau), self.TAU_REF_FLOOR),
             "e_e": np.full(n, self.e_e),
             "e_i": np.full(n, self.e_i),
             "x_reset": np.full(n, self.x_reset),
