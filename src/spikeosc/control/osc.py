@@ -137,57 +137,110 @@ class Tracking:
         return Tracking(velocity_ff="velocity-ff" in names, integral="integral" in names)
 
 
-class TrackingTerms:
-    """The `Tracking` terms of one episode's PD (state: the last target sample, the integrals).
+@numba.njit(cache=True, nogil=True)
+def tracking_force(f, x_des, err, v_des, given, first, x_prev, z, kv_ff, ki, cap, limit, integral, dt):
+    """The `Tracking` terms for one robot, in place: f (m,) the PD's unclipped f* in, the clipped
+    f* out; returns the clipped components as a bit mask (bit i: component i). The one
+    implementation of the terms: `TrackingTerms.finish` (the Python backend, TaskPD and PosePD)
+    and the engine's compiled backend call it.
 
-    Steps of `finish` (called by the PD with its unclipped f* and the error, per control step):
-      1. xdot_des = (x_des_k - x_des_(k-1)) / dt from the target's own samples (the reach's
-         linear ramps give their exact velocity; a ramp's first step sees it one step late);
-         f += kv_ff xdot_des on the position rows;
-      2. f += ki z (z the integral of the error so far);
-      3. clip to +-limit; the clipped axes as a bit mask;
-      4. z += err dt on the components not clipped in the direction of their error, then
-         |ki z| held to INTEGRAL_SHARE limit."""
+    x_des (3,) the target sample of this step, err (m,) the error the integral integrates,
+    v_des (3,) the target's velocity where `given` (it replaces step 1's estimate); state: first
+    (no earlier sample: xdot_des = 0), x_prev (3,) the last sample (overwritten with x_des), z (m,)
+    the integrals; kv_ff, ki, cap (the integrals' bound, INTEGRAL_SHARE limit / ki), limit: (m,).
+      1. xdot_des = (x_des - x_prev) / dt; f += kv_ff xdot_des on the position rows;
+      2. f += ki z;
+      3. clip to +-limit; the clipped components as a bit mask;
+      4. with `integral`: z += err dt on the components not clipped in the direction of their
+         error, then z held to +-cap."""
+    mask = 0
+    for i in range(3):                                                            # step 1
+        v = v_des[i] if given else (0.0 if first else (x_des[i] - x_prev[i]) / dt)
+        x_prev[i] = x_des[i]
+        f[i] = f[i] + kv_ff[i] * v
+    for i in range(f.shape[0]):
+        fi = f[i] + ki[i] * z[i]                                                  # step 2
+        over = abs(fi) > limit[i]                                                 # step 3
+        f[i] = fi
+        if over:
+            mask |= 1 << i
+            f[i] = limit[i] if fi > 0.0 else -limit[i]
+        if integral:                                                              # step 4
+            e = err[i]
+            if not (over and ((fi > 0.0 and e > 0.0) or (fi < 0.0 and e < 0.0))):
+                z[i] = z[i] + e * dt
+            if z[i] < -cap[i]:
+                z[i] = -cap[i]
+            elif z[i] > cap[i]:
+                z[i] = cap[i]
+    return mask
+
+
+class TrackingTerms:
+    """The `Tracking` terms of one episode's PD: their gains and their state (the last target
+    sample, the integrals), the law itself `tracking_force` (its numbered steps).
+
+    State, per robot: x_prev (B, 3) the last target sample, z (B, m) the integrals, `started`
+    whether a sample has been seen; made at the first call (the batch is the PD's input's). The
+    engine's compiled backend runs on copies (`state`) and hands the result back (`set_state`),
+    so a PD used again goes on from where either backend left it."""
 
     def __init__(self, tracking: Tracking, kp, kv_ff, limit, dt: float):
         kp, kv_ff = np.asarray(kp, dtype=float), np.asarray(kv_ff, dtype=float)
-        self.limit = np.asarray(limit, dtype=float)
+        self.limit = np.ascontiguousarray(limit, dtype=float)
         self.tracking = tracking
         self.dt = float(dt)
         if not self.dt > 0:
             raise ValueError(f"the tracking terms need a positive control period, got {dt!r}")
-        self.kv_ff = kv_ff if tracking.velocity_ff else np.zeros_like(kv_ff)
+        self.kv_ff = np.ascontiguousarray(kv_ff if tracking.velocity_ff else np.zeros_like(kv_ff))
         # omega = 2 kp / kv of the position rows (one bandwidth for the whole task)
         kv_pos = float(np.max(kv_ff[:3]))
         if tracking.integral and not kv_pos > 0:
             raise ValueError("the integral term's rate comes from the bandwidth 2 kp / kv; kv is 0")
         omega = 2.0 * float(np.max(kp[:3])) / kv_pos if kv_pos > 0 else 0.0
-        self.ki = kp * omega / INTEGRAL_RATIO if tracking.integral else np.zeros_like(kp)
+        self.ki = np.ascontiguousarray(kp * omega / INTEGRAL_RATIO if tracking.integral else np.zeros_like(kp))
+        # the integrals' bound: |ki z| <= INTEGRAL_SHARE limit (none where ki is 0)
+        self.cap = np.ascontiguousarray(INTEGRAL_SHARE * self.limit / np.where(self.ki > 0, self.ki, np.inf))
         self.x_prev = None
         self.z = None
+        self.started = False
+
+    def state(self, batch: int) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Copies of (x_prev (batch, 3), z (batch, m), started), zeros before the first call."""
+        if self.z is None:
+            return np.zeros((batch, 3)), np.zeros((batch, self.limit.shape[0])), False
+        if self.z.shape[0] != batch:
+            raise ValueError(f"the tracking terms hold {self.z.shape[0]} robots' state, not {batch}")
+        return self.x_prev.copy(), self.z.copy(), self.started
+
+    def set_state(self, x_prev: np.ndarray, z: np.ndarray, started: bool) -> None:
+        self.x_prev, self.z, self.started = x_prev, z, bool(started)
 
     def finish(self, f: np.ndarray, x_des: np.ndarray, err: np.ndarray,
                v_des: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(f clipped, clip masks (B,) int) for unclipped f (B, m), x_des (B, 3), err (B, m);
         `v_des` (B, 3), where the caller knows the target's velocity, replaces step 1's estimate."""
-        x_des = np.asarray(x_des, dtype=float)
-        if self.z is None:
-            self.z = np.zeros_like(f)
-        v = np.zeros_like(x_des) if self.x_prev is None else (x_des - self.x_prev) / self.dt
-        v = v if v_des is None else np.asarray(v_des, dtype=float)
-        self.x_prev = x_des.copy()
-        f = f.copy()
-        f[:, :3] += self.kv_ff[:3] * v                                            # step 1
-        f += self.ki * self.z                                                     # step 2
-        over = np.abs(f) > self.limit                                             # step 3
-        out = np.clip(f, -self.limit, self.limit)
-        masks = (over * (1 << np.arange(f.shape[1]))).sum(axis=1)
-        if self.tracking.integral:                                                # step 4
-            wind = over & (np.sign(f) == np.sign(err))
-            self.z = np.where(wind, self.z, self.z + err * self.dt)
-            cap = INTEGRAL_SHARE * self.limit / np.where(self.ki > 0, self.ki, np.inf)
-            self.z = np.clip(self.z, -cap, cap)
+        B = f.shape[0]
+        x_prev, z, first = *self.state(B)[:2], not self.started
+        x_des = np.ascontiguousarray(np.broadcast_to(np.asarray(x_des, dtype=float), (B, 3)))
+        err = np.ascontiguousarray(err, dtype=float)
+        given = v_des is not None
+        v = np.ascontiguousarray(np.broadcast_to(np.asarray(v_des, dtype=float), (B, 3))) if given \
+            else np.zeros((B, 3))
+        out = np.array(f, dtype=float, order="C")
+        masks = np.empty(B, dtype=np.int64)
+        for b in range(B):
+            masks[b] = tracking_force(out[b], x_des[b], err[b], v[b], given, first, x_prev[b], z[b],
+                                      self.kv_ff, self.ki, self.cap, self.limit,
+                                      self.tracking.integral, self.dt)
+        self.set_state(x_prev, z, True)
         return out, masks
+
+
+# What the engine's compiled backend needs of a TaskPD: the PD's gains and clip (`task_force`),
+# and with `tracking` the terms' gains (`tracking_force`; zeros and dt 0 without).
+PDParams = namedtuple("PDParams", ["kp", "kv", "force_limit", "tracking", "kv_ff", "ki", "cap",
+                                   "limit", "integral", "dt"])
 
 
 class TaskPD:
@@ -236,6 +289,17 @@ class TaskPD:
             self.count(int(m))
         return f[0] if single else f
 
+    def compiled_params(self) -> PDParams:
+        """This PD for the engine's compiled backend (`spikeosc.engine.compiled`), which calls
+        `task_force` (no tracking terms) or `pd_force` unclipped and `tracking_force` with it,
+        as `__call__` does; the terms' state travels through `TrackingTerms.state`."""
+        t = self.terms
+        if t is None:
+            zero = np.zeros(3)
+            return PDParams(self.kp, self.kv, float(self.gains.force_limit), False, zero, zero, zero,
+                            zero, False, 0.0)
+        return PDParams(self.kp, self.kv, float(self.gains.force_limit), True, t.kv_ff, t.ki, t.cap,
+                        t.limit, bool(t.tracking.integral), t.dt)
 
     def count(self, mask: int) -> None:
         """Count one robot's control step with clipped-axes bit mask `mask` (`pd_force`)."""

@@ -19,15 +19,17 @@ Each component of the episode gives this backend a named tuple (`compiled_params
 neural controller's `network`, a `kernels.Network`), and the compiled loop picks the law for it
 by its class (`controller_torque`, `host_torque`, `record` below: one line per component kind).
 The laws themselves are the ones the Python components call: `control.osc.task_force`,
-`analytical_torque`, `damping_torque`, `control.nullspace.posture_torque`, the network kernels,
-and the plant's `spikeosc.sim.physics`. So the two backends give the same numbers bit for bit
+`tracking_force`, `analytical_torque`, `damping_torque`, `control.nullspace.posture_torque`, the
+network kernels, and the plant's `spikeosc.sim.physics`. So the two backends give the same numbers bit for bit
 wherever the host kinematics agree (tests/test_engine.py).
 
 One control step k, for the B robots (the order of `run_loop`):
   1. screen the readings (`physics.screen_readings`); stop if one coordinate was unreadable for
      more than MAX_FAULT_RUN steps in a row;
   2. per robot: host kinematics at the measured q (x, J, and Gamma_g or M where a component needs
-     them), xdot = J qdot and f* (`control.osc.task_force`, TaskPD's law), the controller's
+     them), xdot = J qdot and f* (`control.osc.task_force`, TaskPD's law; with its Tracking
+     terms `pd_force` unclipped, then `control.osc.tracking_force` on the robot's rows of the
+     terms' state, State.x_prev, z, started), the controller's
      torque (timed), the host terms' torques added, the reference torque, the log (its true x,
      `Plant.site_x`, is read in step 4 from the first substep's forward pass, `x_in_step`);
   3. the recorders; stop on a non-finite command;
@@ -47,8 +49,8 @@ import numpy as np
 from numba.extending import overload
 
 from spikeosc.control.nullspace import PostureParams, posture_torque
-from spikeosc.control.osc import (AnalyticalParams, DampingParams, analytical_torque, damping_torque,
-                                  task_force)
+from spikeosc.control.osc import (AnalyticalParams, DampingParams, PDParams, analytical_torque,
+                                  damping_torque, pd_force, task_force, task_velocity, tracking_force)
 from spikeosc.engine import mujoco_c as C
 from spikeosc.engine.borrow import borrow
 from spikeosc.engine.recorders import RasterParams
@@ -67,12 +69,13 @@ Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr act A AT Ainv A
                   "nq nu gear substeps want_g want_m x_in_step")
 PlantParams = _tuple("PlantParams", "limit_on limit motor_on tau_lin friction_on any_delta delta "
                                     "v_scale quantize_on res filter_on alpha period fault_on fault_u")
-Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref")
+Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref track kv_ff ki cap limit "
+                      "integral dt")
 Guard = _tuple("Guard", "lo hi max_speed max_error max_fault_run")
 State = _tuple("State", "qm qd qd_est q_prev q_true qd_true last_q last_qd run faults readings "
-                        "clipped clip_comp x ctrl_time counts stop")
+                        "clipped clip_comp x ctrl_time counts stop x_prev z started")
 Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref")
-Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3 fric")  # per robot
+Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3 fric err")  # per robot
 Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
 
 MAX_TERMS = 3  # host-term slots: PostureTask and TaskDamping, and one more of either kind
@@ -281,8 +284,19 @@ def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
     for i in range(3):
         st.x[b, i] = xb[i]
     fb = log.f[k, b]
-    mask = task_force(xb, J, st.qd[b], task.x_des[k], sc.zero3, task.kp, task.kv,
-                      task.force_limit, sc.xdot[b], fb)
+    if task.track:  # TaskPD with its Tracking terms: the PD unclipped, then the terms clip
+        xd, err, x_des = sc.xdot[b], sc.err[b], task.x_des[k]
+        task_velocity(J, st.qd[b], xd)
+        pd_force(xb, xd, x_des, sc.zero3, task.kp, task.kv, np.inf, fb)
+        for i in range(3):
+            err[i] = x_des[i] - xb[i]
+        mask = tracking_force(fb, x_des, err, sc.zero3, False, st.started[b] == 0, st.x_prev[b],
+                              st.z[b], task.kv_ff, task.ki, task.cap, task.limit, task.integral,
+                              task.dt)
+        st.started[b] = 1
+    else:
+        mask = task_force(xb, J, st.qd[b], task.x_des[k], sc.zero3, task.kp, task.kv,
+                          task.force_limit, sc.xdot[b], fb)
     if mask:
         st.clipped[b] += 1
         for i in range(3):
@@ -473,6 +487,14 @@ def term_params(term):
     return p
 
 
+def pd_params(pd) -> PDParams:
+    fn = getattr(pd, "compiled_params", None)
+    p = fn() if fn is not None else None
+    if not isinstance(p, PDParams):
+        raise NotCompiled(f"the task PD {type(pd).__name__} has no compiled implementation")
+    return p
+
+
 def recorder_params(rec):
     fn = getattr(rec, "compiled_params", None)
     p = fn() if fn is not None else None
@@ -500,8 +522,7 @@ def check(episode) -> None:
         recorder_params(rec)
         if not isinstance(ctrl, kernels.Network):
             raise NotCompiled("a spike raster needs a neural controller")
-    if getattr(episode.pd, "dim", 3) != 3 or int(np.prod(np.shape(episode.pd.kp))) != 3:
-        raise NotCompiled("the compiled task PD is the 3-D position law")
+    pd_params(episode.pd)
 
 
 _HOST_POOL: dict = {}  # id(mjModel) -> (mjModel, [MjData, ...]) idle host scratch
@@ -631,9 +652,15 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
                      float(cfg.friction_v_scale), bool(cfg.quantize_on), float(plant.encoder_resolution),
                      bool(cfg.velocity_filter_tau > 0), float(plant.velocity_alpha), float(dt),
                      bool(fault_on), fault_u)
-    task = Task(np.ascontiguousarray(pd.kp, dtype=float), np.ascontiguousarray(pd.kv, dtype=float),
-                float(pd.gains.force_limit), x_des, int(getattr(ctrl_obj, "n_sub", 1)),
-                int(ctrl_obj.transport_step) if neural else 0, bool(episode.host), ref_obj is not None)
+    pp = pd_params(pd)
+    task = Task(np.ascontiguousarray(pp.kp, dtype=float), np.ascontiguousarray(pp.kv, dtype=float),
+                float(pp.force_limit), x_des, int(getattr(ctrl_obj, "n_sub", 1)),
+                int(ctrl_obj.transport_step) if neural else 0, bool(episode.host), ref_obj is not None,
+                bool(pp.tracking), *(np.ascontiguousarray(a, dtype=float) for a in (pp.kv_ff, pp.ki, pp.cap, pp.limit)),
+                bool(pp.integral), float(pp.dt))
+    # the tracking terms' state (last target sample, integrals): the engine's copies, handed
+    # back to the PD after the run (step 4)
+    x_prev, z, started = pd.terms.state(B) if pp.tracking else (np.zeros((B, 3)), np.zeros((B, 3)), False)
     guard_obj = DivergenceGuard(robot)
     guard = Guard(np.asarray(guard_obj.lo, dtype=float), np.asarray(guard_obj.hi, dtype=float),
                   float(guard_obj.MAX_SPEED), float(guard_obj.MAX_ERROR), int(MAX_FAULT_RUN))
@@ -642,12 +669,14 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     st = State(qm, qd, plant.qdot_est, plant.q_meas_prev, plant.q, plant.qdot, qm.copy(), qd.copy(),
                np.zeros((B, n), dtype=np.int64), np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64),
                np.zeros(B, dtype=np.int64), np.zeros((B, 3), dtype=np.int64), np.zeros((B, 3)),
-               np.zeros(B), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64))
+               np.zeros(B), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64), x_prev, z,
+               np.full(B, int(started), dtype=np.int64))
     nv = int(m.nv)
     sc = Scratch(np.empty((B, 3, n)), np.zeros((B, n)), np.zeros((B, n, n)), np.empty((B, 3 * nv)),
                  np.empty((B, nv, nv)), np.empty((B, nv)), np.empty((B, 3)), np.empty((B, n)),
                  np.empty((B, n)), np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)),
-                 np.zeros((B, 2), dtype=np.int64), np.empty((B, n)), np.zeros(3), np.empty((B, 3, n)))
+                 np.zeros((B, 2), dtype=np.int64), np.empty((B, n)), np.zeros(3), np.empty((B, 3, n)),
+                 np.empty((B, 3)))
     empty = np.zeros((1, 1, 1))
     log["x"] = np.empty((steps, B, 3))
     lg = Log(log["q"], log["q_meas"], log["x"], log["f"], log["tau"], log.get("tau_ctrl", empty),
@@ -669,6 +698,8 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     pd.steps += calls * B
     pd.clipped_steps += int(st.clipped.sum())
     pd.clipped_components += st.clip_comp.sum(axis=0)
+    if pp.tracking:
+        pd.terms.set_state(st.x_prev, st.z, bool(st.started.all()))
     for _ in range(plant_steps):  # summed as Plant.step sums it, to the same last bit
         plant.time += dt
     if neural:

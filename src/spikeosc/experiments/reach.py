@@ -93,17 +93,13 @@ def run_reach(
     space. The log gains `orientation_error` (rad) and the metrics its RMSE.
 
     `tracking` (control.osc.Tracking; default the profile's, else off) adds the host's velocity
-    feedforward and/or integral to f*, for the analytical and the neural controller alike; the
-    compiled PD has neither, so such an episode runs on the Python backend."""
+    feedforward and/or integral to f*, for the analytical and the neural controller alike (the
+    position task's on either backend; the pose task's PosePD runs on the Python one)."""
     if profile is not None:
         gains, posture, damping_on_host = profile.gains, profile.posture, profile.damping_on_host
         orientation = profile.orientation if orientation is None else orientation
         tracking = profile.tracking if tracking is None else tracking
     tracking = Tracking() if tracking is None else tracking
-    if tracking.active and backend == "compiled":
-        raise ValueError("the compiled backend's PD has no tracking terms; use backend auto or python")
-    if tracking.active:
-        backend = "python"
     check_law("jt", task, robot.n)
     if task == "pose" and orientation is None:
         raise ValueError("the pose task needs orientation gains (the robot profile's)")
