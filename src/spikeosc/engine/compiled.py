@@ -509,6 +509,7 @@ def check(episode) -> None:
         raise NotCompiled("the episode has on_step hooks (Python callables)")
     if episode.target_online is not None:
         raise NotCompiled("the episode's target is asked for online (a Python callable)")
+    pd_params(episode.pd)  # first: a pose task's PD is why its (pose) controller has no form either
     ctrl = controller_params(episode.controller)
     if episode.reference is not None:
         ref = controller_params(episode.reference, "reference")
@@ -522,7 +523,6 @@ def check(episode) -> None:
         recorder_params(rec)
         if not isinstance(ctrl, kernels.Network):
             raise NotCompiled("a spike raster needs a neural controller")
-    pd_params(episode.pd)
 
 
 _HOST_POOL: dict = {}  # id(mjModel) -> (mjModel, [MjData, ...]) idle host scratch
