@@ -48,7 +48,8 @@ def neurobot():
 def _neurobot_episode(robot, tracking, controller=None, B=2, duration=0.4):
     pd = TaskPD(Gains(), tracking=tracking, dt=FAULTY.control_period)
     return Episode(Plant(robot, FAULTY, batch=B), controller or AnalyticalController(robot), pd, duration,
-                   Q0, target=_ramp(robot.fk(np.zeros(3)), d=FAR, T=FAST), reference=AnalyticalController(robot))
+                   Q0, target=_ramp(robot.fk(np.zeros(3)), d=FAR, T=FAST),
+                   reference=AnalyticalController(robot))
 
 
 @pytest.mark.parametrize("tracking", TRACKINGS, ids=IDS)

@@ -198,7 +198,8 @@ class TrackingTerms:
         if tracking.integral and not kv_pos > 0:
             raise ValueError("the integral term's rate comes from the bandwidth 2 kp / kv; kv is 0")
         omega = 2.0 * float(np.max(kp[:3])) / kv_pos if kv_pos > 0 else 0.0
-        self.ki = np.ascontiguousarray(kp * omega / INTEGRAL_RATIO if tracking.integral else np.zeros_like(kp))
+        ki = kp * omega / INTEGRAL_RATIO if tracking.integral else np.zeros_like(kp)
+        self.ki = np.ascontiguousarray(ki)
         # the integrals' bound: |ki z| <= INTEGRAL_SHARE limit (none where ki is 0)
         self.cap = np.ascontiguousarray(INTEGRAL_SHARE * self.limit / np.where(self.ki > 0, self.ki, np.inf))
         self.x_prev = None

@@ -656,7 +656,8 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     task = Task(np.ascontiguousarray(pp.kp, dtype=float), np.ascontiguousarray(pp.kv, dtype=float),
                 float(pp.force_limit), x_des, int(getattr(ctrl_obj, "n_sub", 1)),
                 int(ctrl_obj.transport_step) if neural else 0, bool(episode.host), ref_obj is not None,
-                bool(pp.tracking), *(np.ascontiguousarray(a, dtype=float) for a in (pp.kv_ff, pp.ki, pp.cap, pp.limit)),
+                bool(pp.tracking),
+                *(np.ascontiguousarray(a, dtype=float) for a in (pp.kv_ff, pp.ki, pp.cap, pp.limit)),
                 bool(pp.integral), float(pp.dt))
     # the tracking terms' state (last target sample, integrals): the engine's copies, handed
     # back to the PD after the run (step 4)
