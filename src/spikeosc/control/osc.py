@@ -222,7 +222,9 @@ class TrackingTerms:
         """(f clipped, clip masks (B,) int) for unclipped f (B, m), x_des (B, 3), err (B, m);
         `v_des` (B, 3), where the caller knows the target's velocity, replaces step 1's estimate."""
         B = f.shape[0]
-        x_prev, z, first = *self.state(B)[:2], not self.started
+        if self.z is None or self.z.shape[0] != B:
+            self.set_state(*self.state(B))  # zeros before the first call; another batch refused
+        first = not self.started
         x_des = np.ascontiguousarray(np.broadcast_to(np.asarray(x_des, dtype=float), (B, 3)))
         err = np.ascontiguousarray(err, dtype=float)
         given = v_des is not None
@@ -231,10 +233,10 @@ class TrackingTerms:
         out = np.array(f, dtype=float, order="C")
         masks = np.empty(B, dtype=np.int64)
         for b in range(B):
-            masks[b] = tracking_force(out[b], x_des[b], err[b], v[b], given, first, x_prev[b], z[b],
-                                      self.kv_ff, self.ki, self.cap, self.limit,
-                                      self.tracking.integral, self.dt)
-        self.set_state(x_prev, z, True)
+            masks[b] = tracking_force(out[b], x_des[b], err[b], v[b], given, first, self.x_prev[b],
+                                      self.z[b], self.kv_ff, self.ki, self.cap, self.limit,
+                                      self.tracking.integral, self.dt)  # the state in place
+        self.started = True
         return out, masks
 
 
