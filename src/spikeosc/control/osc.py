@@ -346,7 +346,9 @@ def damping_torque(J, qdot, kv, out):
 # What the engine's compiled backend needs of TaskDamping and of AnalyticalController; it calls
 # `damping_torque` and `analytical_torque` with them at the measured state.
 DampingParams = namedtuple("DampingParams", ["kv"])
-AnalyticalParams = namedtuple("AnalyticalParams", ["gravity"])
+# AnalyticalParams: inertia, whether the law is "inertia" (`inertia_torque`, with M and the scale
+# S) rather than "jt" (`analytical_torque`); scale (3,) S, ones for the jt law.
+AnalyticalParams = namedtuple("AnalyticalParams", ["gravity", "inertia", "scale"])
 
 
 @dataclass(frozen=True)
@@ -537,32 +539,87 @@ LAMBDA_DAMPING = 0.003
 
 def damped_inverse(A: np.ndarray, rho: float = LAMBDA_DAMPING) -> np.ndarray:
     """The damped inverse of a symmetric positive semi-definite A, 3 x 3 or 6 x 6 (a position, or
-    a position and an orientation block; LAMBDA_DAMPING says why).
-
-    Steps: 1. D = c^-1/2 per 3 x 3 diagonal block, c the block's mean diagonal (trace / 3), so
-    that D A D is dimensionless and one rho serves force and moment rows of any units; a scalar
-    per block keeps the result rotation-equivariant (R A R^T -> R X R^T for a rotation R of the
-    task axes), which the layered compiler's first-joint symmetry relies on; 2. the
-    eigen-decomposition D A D = V diag(s) V^T (s clipped at 0); 3. D V diag(s / (s^2 + rho^2))
-    V^T D."""
+    a position and an orientation block; LAMBDA_DAMPING says why): `damped_inverse_law`, the
+    compiled function both engine backends and the compiler's samples use."""
     A = np.asarray(A, dtype=float)
     if A.shape not in ((3, 3), (6, 6)):
         raise ValueError(f"the task inertia's inverse is 3 x 3 or 6 x 6, got {A.shape}")
-    c = np.repeat([np.trace(A[i:i + 3, i:i + 3]) / 3.0 for i in range(0, len(A), 3)], 3)
-    d = np.where(c > 1e-300, 1.0 / np.sqrt(np.abs(c) + 1e-300), 0.0)             # step 1
-    s, V = np.linalg.eigh(d[:, None] * A * d[None, :])                         # step 2
-    s = np.clip(s, 0.0, None)
-    inv = (V * (s / (s**2 + rho**2))) @ V.T                                     # step 3
-    return d[:, None] * inv * d[None, :]
+    return damped_inverse_law(np.ascontiguousarray(A), float(rho))
+
+
+@numba.njit(cache=True, nogil=True)
+def damped_inverse_law(A, rho):
+    """`damped_inverse` of A (m x m, m a multiple of 3), in steps:
+    1. D = c^-1/2 per 3 x 3 diagonal block, c the block's mean diagonal (trace / 3), so that
+       D A D is dimensionless and one rho serves force and moment rows of any units; a scalar
+       per block keeps the result rotation-equivariant (R A R^T -> R X R^T for a rotation R of
+       the task axes), which the layered compiler's first-joint symmetry relies on;
+    2. the eigen-decomposition D A D = V diag(s) V^T (s clipped at 0);
+    3. D V diag(s / (s^2 + rho^2)) V^T D."""
+    m = A.shape[0]
+    d = np.empty(m)
+    for blk in range(0, m, 3):                                                  # step 1
+        c = (A[blk, blk] + A[blk + 1, blk + 1] + A[blk + 2, blk + 2]) / 3.0
+        v = 1.0 / np.sqrt(abs(c) + 1e-300) if c > 1e-300 else 0.0
+        for i in range(3):
+            d[blk + i] = v
+    S = np.empty((m, m))
+    for i in range(m):
+        for j in range(m):
+            S[i, j] = d[i] * A[i, j] * d[j]
+    s, V = np.linalg.eigh(S)                                                    # step 2
+    out = np.empty((m, m))
+    for i in range(m):
+        for j in range(m):
+            acc = 0.0
+            for k in range(m):
+                sk = s[k] if s[k] > 0.0 else 0.0
+                acc += V[i, k] * (sk / (sk * sk + rho * rho)) * V[j, k]       # step 3
+            out[i, j] = d[i] * acc * d[j]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def task_inertia_law(J, M):
+    """Lambda = damped (J M^-1 J^T)^-1 for one robot: J (m, n), M (n, n)."""
+    MiJt = np.linalg.solve(M, np.ascontiguousarray(J.T))
+    return damped_inverse_law(np.dot(J, MiJt), LAMBDA_DAMPING)
+
+
+@numba.njit(cache=True, nogil=True)
+def inertia_weights(J, M, scale, W):
+    """W = J^T Lambda S^-1 (n, m) for one robot into W: the inertia law's torque per unit of f*
+    (`inertia_map`), Lambda from `task_inertia_law`, S the law's scale (m,)."""
+    lam = task_inertia_law(J, M)
+    m, n = J.shape
+    for j in range(n):
+        for i in range(m):
+            acc = 0.0
+            for k in range(m):
+                acc += J[k, j] * lam[k, i]
+            W[j, i] = acc / scale[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def inertia_torque(J, M, G, scale, f, out):
+    """Gamma = J^T Lambda S^-1 f* + Gamma_g for one robot into out: `AnalyticalController`'s
+    inertia law, called by it and by the engine's compiled backend."""
+    m, n = J.shape
+    W = np.empty((n, m))
+    inertia_weights(J, M, scale, W)
+    for j in range(n):
+        t = 0.0
+        for i in range(m):
+            t += W[j, i] * f[i]
+        out[j] = t + G[j]
 
 
 def task_inertia(robot: RobotModel, q: np.ndarray, task: str = "position") -> np.ndarray:
     """Lambda(q) = (J M^-1 J^T)^-1 at one q, M from MuJoCo (mj_fullM), the inverse damped near
     singularities (`damped_inverse`, LAMBDA_DAMPING: within 2 % of the exact inverse over the
     reach domains)."""
-    J = task_jacobian(robot, q, task)
-    M = robot.mass_matrix(q)
-    return damped_inverse(J @ np.linalg.solve(M, J.T))
+    J = np.ascontiguousarray(task_jacobian(robot, q, task))
+    return task_inertia_law(J, np.ascontiguousarray(robot.mass_matrix(q)))
 
 
 def nominal_task_mass(robot: RobotModel, q: np.ndarray, task: str = "position") -> np.ndarray:
@@ -586,9 +643,11 @@ def nominal_task_mass(robot: RobotModel, q: np.ndarray, task: str = "position") 
 
 
 def inertia_map(robot: RobotModel, q: np.ndarray, task: str, scale: np.ndarray) -> np.ndarray:
-    """W(q) = J^T Lambda S^-1 (n x m): the inertia law's torque per unit of f*."""
-    J = task_jacobian(robot, q, task)
-    return J.T @ task_inertia(robot, q, task) / np.asarray(scale, dtype=float)[None, :]
+    """W(q) = J^T Lambda S^-1 (n x m): the inertia law's torque per unit of f* (`inertia_weights`)."""
+    J = np.ascontiguousarray(task_jacobian(robot, q, task))
+    W = np.empty((J.shape[1], J.shape[0]))
+    inertia_weights(J, np.ascontiguousarray(robot.mass_matrix(q)), np.ascontiguousarray(scale, dtype=float), W)
+    return W
 
 
 class AnalyticalController:
@@ -620,9 +679,14 @@ class AnalyticalController:
         f = np.atleast_2d(np.asarray(f, dtype=float))
         out = np.empty_like(q)
         for b in range(q.shape[0]):
-            if self.law == "jt" and self.task == "position":
+            if self.task == "position":
                 _, J, G = self.robot.task_terms(q[b])
-                analytical_torque(J, G, np.ascontiguousarray(f[b]), out[b])
+                fb = np.ascontiguousarray(f[b])
+                if self.law == "jt":
+                    analytical_torque(J, G, fb, out[b])
+                else:
+                    inertia_torque(J, np.ascontiguousarray(self.robot.mass_matrix(q[b])), G, self.scale,
+                                   fb, out[b])
                 continue
             G = self.robot.task_terms(q[b])[2]
             if self.law == "jt":
@@ -635,10 +699,13 @@ class AnalyticalController:
         pass
 
     def compiled_params(self) -> AnalyticalParams | None:
-        """This controller for the engine's compiled backend: the J^T law of the position task
-        needs only the host's J and G at the measured state, which the backend computes. None
-        (the Python backend) for the inertia law and the pose task, which are not compiled."""
-        return AnalyticalParams(True) if (self.law == "jt" and self.task == "position") else None
+        """This controller for the engine's compiled backend: the position task's laws need only
+        the host's J, G (and for the inertia law M) at the measured state, which the backend
+        computes. None (the Python backend) for the pose task, which is not compiled."""
+        if self.task != "position":
+            return None
+        inertia = self.law == "inertia"
+        return AnalyticalParams(True, inertia, self.scale if inertia else np.ones(3))
 
 
 def task_inertia_range(robot: RobotModel, joint_limit: float, n: int = 2000, seed: int = 0) -> tuple[float, float]:

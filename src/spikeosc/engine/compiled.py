@@ -50,7 +50,8 @@ from numba.extending import overload
 
 from spikeosc.control.nullspace import PostureParams, posture_torque
 from spikeosc.control.osc import (AnalyticalParams, DampingParams, PDParams, analytical_torque,
-                                  damping_torque, pd_force, task_force, task_velocity, tracking_force)
+                                  damping_torque, inertia_torque, pd_force, task_force, task_velocity,
+                                  tracking_force)
 from spikeosc.engine import mujoco_c as C
 from spikeosc.engine.borrow import borrow
 from spikeosc.engine.recorders import RasterParams
@@ -90,16 +91,16 @@ CALLS, PLANT_STEPS = 0, 1
 # unpacked), or its one named tuple and five Off. A parfor takes flat named tuples into its
 # threads, not nested ones (a Network is a tuple of tuples), so nothing the robots' parallel
 # loop reads is nested: controllers as slots, host terms as MAX_TERMS slots.
-def controller_torque(c, b, k_net, q, f, J, G, out):
+def controller_torque(c, b, k_net, q, f, J, G, M, out):
     """Robot b's controller torque (n,) into out; c: the controller's six slots (resolved at
     compile time by the class of c[0])."""
 
 
 @overload(controller_torque)
-def _controller_torque(c, b, k_net, q, f, J, G, out):
+def _controller_torque(c, b, k_net, q, f, J, G, M, out):
     cls = getattr(c[0], "instance_class", None)
     if cls is kernels.Inputs:
-        def neural(c, b, k_net, q, f, J, G, out):
+        def neural(c, b, k_net, q, f, J, G, M, out):
             kernels.set_robot_inputs(c[0].u, b, q, f)
             kernels.period_of_groups(b, c[0], c[1], c[2], c[3], c[4], c[5], k_net)
             o = c[4].out
@@ -107,11 +108,14 @@ def _controller_torque(c, b, k_net, q, f, J, G, out):
                 out[i] = o[b, i]
         return neural
     if cls is AnalyticalParams:
-        def analytical(c, b, k_net, q, f, J, G, out):
-            analytical_torque(J, G, f, out)
+        def analytical(c, b, k_net, q, f, J, G, M, out):
+            if c[0].inertia:
+                inertia_torque(J, M, G, c[0].scale, f, out)
+            else:
+                analytical_torque(J, G, f, out)
         return analytical
     if cls is Off:
-        return lambda c, b, k_net, q, f, J, G, out: None
+        return lambda c, b, k_net, q, f, J, G, M, out: None
     return None
 
 
@@ -303,7 +307,7 @@ def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
             if mask >> i & 1:
                 st.clip_comp[b, i] += 1
     t_start = C.now(mj.fn, sc.ts[b])
-    controller_torque(c, b, k_net, st.qm[b], fb, J, G, part)
+    controller_torque(c, b, k_net, st.qm[b], fb, J, G, M, part)
     st.ctrl_time[b] += C.now(mj.fn, sc.ts[b]) - t_start
     if task.has_terms:
         for i in range(n):
@@ -321,7 +325,7 @@ def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
     if not mj.x_in_step:  # else the plant's first substep gives it (`_plant_step`)
         _plant_x(mj, b, log.x[k, b])
     if task.has_ref:
-        controller_torque((ref,), b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
+        controller_torque((ref,), b, k_net, st.qm[b], fb, J, G, M, log.tau_ref[k, b])
 
 
 @numba.njit(cache=True, nogil=True)  # a call, not inlined: a parfor body must not see its writes (they were lost)
@@ -623,7 +627,8 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     recs = tuple(recorder_params(r) for r in episode.recorders) or (Off(0),)
     # 2. the episode's groups
     m = plant.model
-    want_m = any(isinstance(p, PostureParams) for p in terms)
+    want_m = any(isinstance(p, PostureParams) for p in terms) or any(
+        isinstance(p, AnalyticalParams) and p.inertia for p in (ctrl, ref))
     want_g = isinstance(ctrl, AnalyticalParams) or isinstance(ref, AnalyticalParams)
     if parallel is None:
         parallel = B >= PARALLEL_MIN_B and numba.get_num_threads() > 1
