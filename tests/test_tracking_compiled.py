@@ -13,7 +13,7 @@ import pytest
 
 from spikeosc import engine
 from spikeosc.control.nullspace import PostureTask
-from spikeosc.control.osc import AnalyticalController, Gains, PosePD, TaskDamping, TaskPD, Tracking
+from spikeosc.control.osc import AnalyticalController, Gains, TaskDamping, TaskPD, Tracking
 from spikeosc.engine import Episode
 from spikeosc.nef.neurons import NeurogridQIF
 from spikeosc.robots.model import RobotModel
@@ -144,15 +144,3 @@ def test_a_pd_used_again_goes_on_from_its_state_on_either_backend(neurobot):
     # and the carried state mattered: a fresh PD gives another second episode
     fresh = engine.run(_neurobot_episode(neurobot, TRACKINGS[0], duration=0.2), backend="compiled")
     assert not np.array_equal(fresh["f"][:1], a["f"][:1])
-
-
-def test_the_pose_task_pd_still_falls_back_by_name():
-    robot = RobotModel.builtin("fr3")
-    prof = robot_profile(robot)
-    home = np.asarray(prof.home)
-    pd = PosePD(robot, prof.gains, prof.orientation, robot.pose_terms(home)[1], tracking=TRACKINGS[0],
-                dt=prof.plant.control_period)
-    ep = Episode(Plant(robot, prof.plant), AnalyticalController(robot, task="pose"), pd, 0.01, home,
-                 target=_ramp(robot.fk(home)))
-    backend, why = engine.backend_for(ep)
-    assert backend == "python" and "task PD PosePD" in why

@@ -16,8 +16,8 @@ network's delay. The spiking network computes the position task's torques.
 With the pose task (`task="pose"`) the filter uses the 6 x n Jacobian and the 6-D Lambda: on a
 7-joint arm one joint-space direction is left (the elbow's swivel about the shoulder-wrist
 line), and the posture PD acts in it alone. Lambda here is the same damped (J M^-1 J^T)^-1
-that the inertia law uses (`control.osc.damped_inverse`), so the filter stays consistent with
-either law and bounded where the arm nears a singularity.
+that the inertia law uses (`control.osc.damped_inverse`, compiled: `damped_inverse_law`), so
+the filter stays consistent with either law and bounded where the arm nears a singularity.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 import numba
 import numpy as np
 
-from spikeosc.control.osc import damped_inverse, task_jacobian
+from spikeosc.control.osc import LAMBDA_DAMPING, damped_inverse_law, task_jacobian
 
 
 @dataclass(frozen=True)
@@ -46,25 +46,38 @@ class PostureGains:
 @numba.njit(cache=True, nogil=True)
 def posture_torque(J, M, q, dq, q_rest, kp, kd, out):
     """tau_null = N^T (kp (q_rest - q) - kd dq), N^T = I - J^T Jbar^T, Jbar = M^-1 J^T Lambda,
-    Lambda = (J M^-1 J^T)^-1, for one robot (J (3, n), M (n, n), the rest (n,)) into out.
+    Lambda = (J M^-1 J^T)^-1, for one robot (J (m, n), M (n, n), the rest (n,)) into out.
 
     The one implementation of the law: `PostureTask` (both engine backends) and the real-time
-    driver (`spikeosc.links.drive`) call it. Lambda^-1 gets 1e-9 on its diagonal, so an arm at a
-    singularity (a direction it cannot move along) gets a bounded projection."""
+    driver (`spikeosc.links.drive`) call it. The position task's 3 x 3 Lambda^-1 gets 1e-9 on
+    its diagonal, so an arm at a singularity (a direction it cannot move along) gets a bounded
+    projection; the pose task's 6 x 6, whose smallest scaled inverse mass is far smaller (0.021
+    on the FR3: position and orientation couple), is inverted damped (`damped_inverse_law`,
+    the inertia law's LAMBDA_DAMPING), and Jbar^T u = Lambda^T y."""
     n = q.shape[0]
+    m = J.shape[0]
     u = np.empty(n)
     for j in range(n):
         u[j] = kp[j] * (q_rest[j] - q[j]) - kd[j] * dq[j]
-    MiJt = np.linalg.solve(M, np.ascontiguousarray(J.T))  # (n, 3)
+    MiJt = np.linalg.solve(M, np.ascontiguousarray(J.T))  # (n, m)
     Lam_inv = J @ MiJt
-    for i in range(3):
-        Lam_inv[i, i] += 1e-9
     # Jbar^T u = Lambda (M^-1 J^T)^T u = Lambda y, y = MiJt^T u
     y = MiJt.T @ u
-    w = np.linalg.solve(Lam_inv, y)
+    if m == 3:
+        for i in range(3):
+            Lam_inv[i, i] += 1e-9
+        w = np.linalg.solve(Lam_inv, y)
+    else:
+        Lam = damped_inverse_law(Lam_inv, LAMBDA_DAMPING)
+        w = np.empty(m)
+        for i in range(m):
+            t = 0.0
+            for r in range(m):
+                t += Lam[r, i] * y[r]
+            w[i] = t
     for j in range(n):
         s = 0.0
-        for i in range(3):
+        for i in range(m):
             s += J[i, j] * w[i]
         out[j] = u[j] - s
 
@@ -94,20 +107,12 @@ class PostureTask:
         out = np.empty_like(q)
         for b in range(q.shape[0]):
             M = self.robot.mass_matrix(q[b])
-            if self.task == "position":
-                J = self.robot.jacobian(q[b])
-                posture_torque(J, M, np.ascontiguousarray(q[b]), np.ascontiguousarray(qdot[b]),
-                               self.rest, self.kp, self.kd, out[b])
-                continue
             J = task_jacobian(self.robot, q[b], self.task)
-            Minv_Jt = np.linalg.solve(M, J.T)
-            Lam = damped_inverse(J @ Minv_Jt)  # damped: an arm that cannot move along every axis
-            Jbar = Minv_Jt @ Lam
-            tau0 = self.kp * (self.rest - q[b]) - self.kd * qdot[b]
-            out[b] = (np.eye(q.shape[1]) - J.T @ Jbar.T) @ tau0
+            posture_torque(J, M, np.ascontiguousarray(q[b]), np.ascontiguousarray(qdot[b]),
+                           self.rest, self.kp, self.kd, out[b])
         return out
 
-    def compiled_params(self) -> PostureParams | None:
-        """This term for the engine's compiled backend (`spikeosc.engine.compiled`); None (the
-        Python backend) for the pose task's 6-D filter, which is not compiled."""
-        return PostureParams(self.kp, self.kd, self.rest) if self.task == "position" else None
+    def compiled_params(self) -> PostureParams:
+        """This term for the engine's compiled backend (`spikeosc.engine.compiled`), which calls
+        `posture_torque` with the host's J of the episode's task (3 x n, or 6 x n for the pose)."""
+        return PostureParams(self.kp, self.kd, self.rest)

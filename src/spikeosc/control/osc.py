@@ -52,8 +52,9 @@ class Gains:
 
 @numba.njit(cache=True, nogil=True)
 def task_velocity(J, dq, xdot):
-    """xdot = J dq for one robot (J (3, n)), summed over joints in order."""
-    for i in range(3):
+    """xdot = J dq for one robot (J (m, n): 3 position rows, or 6 pose rows), summed over joints
+    in order."""
+    for i in range(J.shape[0]):
         v = 0.0
         for j in range(dq.shape[0]):
             v += J[i, j] * dq[j]
@@ -240,10 +241,12 @@ class TrackingTerms:
         return out, masks
 
 
-# What the engine's compiled backend needs of a TaskPD: the PD's gains and clip (`task_force`),
-# and with `tracking` the terms' gains (`tracking_force`; zeros and dt 0 without).
+# What the engine's compiled backend needs of a TaskPD or PosePD: the PD's gains and clip
+# (`task_force`), with `tracking` the terms' gains (`tracking_force`; zeros and dt 0 without);
+# dim the task's (3, or 6 for PosePD: `pose_force` with the orientation gains ko, kw, the
+# clip per component `limit` and the held orientation R_des; 0, 0 and I for TaskPD).
 PDParams = namedtuple("PDParams", ["kp", "kv", "force_limit", "tracking", "kv_ff", "ki", "cap",
-                                   "limit", "integral", "dt"])
+                                   "limit", "integral", "dt", "dim", "ko", "kw", "R_des"])
 
 
 class TaskPD:
@@ -300,16 +303,16 @@ class TaskPD:
         if t is None:
             zero = np.zeros(3)
             return PDParams(self.kp, self.kv, float(self.gains.force_limit), False, zero, zero, zero,
-                            zero, False, 0.0)
+                            zero, False, 0.0, 3, 0.0, 0.0, np.eye(3))
         return PDParams(self.kp, self.kv, float(self.gains.force_limit), True, t.kv_ff, t.ki, t.cap,
-                        t.limit, bool(t.tracking.integral), t.dt)
+                        t.limit, bool(t.tracking.integral), t.dt, 3, 0.0, 0.0, np.eye(3))
 
     def count(self, mask: int) -> None:
         """Count one robot's control step with clipped-axes bit mask `mask` (`pd_force`)."""
         self.steps += 1
         if mask:
             self.clipped_steps += 1
-            for i in range(3):
+            for i in range(self.clipped_components.shape[0]):
                 if mask >> i & 1:
                     self.clipped_components[i] += 1
 
@@ -320,25 +323,27 @@ class TaskPD:
 
 @numba.njit(cache=True, nogil=True)
 def analytical_torque(J, G, f, out):
-    """Gamma = J^T f + Gamma_g for one robot into out: `AnalyticalController`'s law, called by it
-    and by the engine's compiled backend."""
+    """Gamma = J^T f + Gamma_g for one robot into out (J (m, n), f (m,): the position task's 3
+    rows or the pose task's 6): `AnalyticalController`'s J^T law, called by it and by the
+    engine's compiled backend."""
     for j in range(out.shape[0]):
         t = 0.0
-        for i in range(3):
+        for i in range(J.shape[0]):
             t += J[i, j] * f[i]
         out[j] = t + G[j]
 
 
 @numba.njit(cache=True, nogil=True)
 def damping_torque(J, qdot, kv, out):
-    """tau = -J^T kv J qdot for one robot into out: `TaskDamping`'s law."""
-    v = np.empty(3)
+    """tau = -J^T diag(kv) J qdot for one robot into out (J (m, n), kv (m,)): `TaskDamping`'s law."""
+    m = J.shape[0]
+    v = np.empty(m)
     task_velocity(J, qdot, v)
-    for i in range(3):
+    for i in range(m):
         v[i] = kv[i] * v[i]
     for j in range(out.shape[0]):
         t = 0.0
-        for i in range(3):
+        for i in range(m):
             t += J[i, j] * v[i]
         out[j] = -t
 
@@ -369,6 +374,64 @@ class OrientationGains:
         return asdict(self)
 
 
+# Below this cosine of the rotation angle (~171.9 deg, within 8.1 deg of a half turn) the skew
+# part of E = R_des R^T, 2 sin(angle) axis, is too small to give the axis to full precision (its
+# rounding is divided by sin(angle) < 0.14), and `orientation_error_into` reads the axis from E's
+# symmetric part instead.
+HALF_TURN_COS = -0.99
+
+
+@numba.njit(cache=True, nogil=True)
+def orientation_error_into(R_des, R, e):
+    """e = the rotation vector (world axes, rad) of E = R_des R^T for one robot (3 x 3 rotations,
+    e (3,)): `orientation_error`'s law, called by `PosePD` (both engine backends) and by it.
+
+    Steps: 1. E = R_des R^T (in-order sums); its trace gives c = cos(angle) = (tr E - 1) / 2
+    and its skew part w = (E32 - E23, E13 - E31, E21 - E12) = 2 sin(angle) axis, s = |w| / 2;
+    2. where c >= HALF_TURN_COS: e = angle w / (2 s), angle = atan2(s, c) (w / 2 below s = 1e-12,
+    where angle / sin(angle) is 1 to rounding); 3. near a half turn (c < HALF_TURN_COS): E's
+    symmetric part is S = c I + (1 - c) a a^T (Rodrigues), so the column i of S - c I with the
+    largest diagonal entry is a_i (1 - c) a, normalised to the axis a; its sign is the one that
+    makes a . w >= 0 (w is 2 sin(angle) a with sin(angle) >= 0), and e = atan2(s, c) a. At
+    exactly a half turn (w = 0) either sign is the same rotation; this gives a_i > 0."""
+    E = np.empty((3, 3))
+    for i in range(3):                                                            # step 1
+        for j in range(3):
+            v = 0.0
+            for k in range(3):
+                v += R_des[i, k] * R[j, k]
+            E[i, j] = v
+    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+    w0, w1, w2 = E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]
+    s = 0.5 * math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if c >= HALF_TURN_COS:                                                        # step 2
+        g = 0.5 if s < 1e-12 else 0.5 * math.atan2(s, c) / s
+        e[0], e[1], e[2] = w0 * g, w1 * g, w2 * g
+        return
+    i = 0                                                                         # step 3
+    for r in range(1, 3):
+        if E[r, r] > E[i, i]:
+            i = r
+    a = np.empty(3)
+    for r in range(3):
+        a[r] = 0.5 * (E[r, i] + E[i, r]) - (c if r == i else 0.0)
+    norm = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    if a[0] * w0 + a[1] * w1 + a[2] * w2 < 0.0:
+        norm = -norm
+    g = math.atan2(s, c) / norm
+    for r in range(3):
+        e[r] = a[r] * g
+
+
+@numba.njit(cache=True, nogil=True)
+def vector_norm(v):
+    """|v|, the squares summed in order (both backends' orientation-error magnitude)."""
+    t = 0.0
+    for i in range(v.shape[0]):
+        t += v[i] * v[i]
+    return math.sqrt(t)
+
+
 def orientation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
     """The rotation vector (world axes, rad) of R_des R^T: the axis-angle rotation that takes the
     current orientation R to the desired one, angle in [0, pi] (the matrix logarithm).
@@ -377,20 +440,43 @@ def orientation_error(R_des: np.ndarray, R: np.ndarray) -> np.ndarray:
     shortest rotation; |e| is the orientation error reported (rad). Unlike a quaternion's vector
     part (sin(angle/2) axis) it stays proportional to the angle for large errors.
 
-    Read from E = R_des R^T itself: its skew part w = (E32 - E23, E13 - E31, E21 - E12) is
-    2 sin(angle) axis and its trace 1 + 2 cos(angle), so e = angle w / (2 sin(angle)) with angle =
-    atan2(|w| / 2, cos(angle)), accurate to rounding at any angle where sin(angle) is not small.
-    Within 8 deg of a half turn the skew part loses the axis, and scipy's matrix logarithm is used
-    (the pose task's errors are hundredths of a radian; measured 26 vs 489 us per call)."""
-    E = np.asarray(R_des) @ np.asarray(R).T
-    c = 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
-    if c < -0.99:
-        from scipy.spatial.transform import Rotation
+    Read from E = R_des R^T itself (`orientation_error_into`, its steps): from the skew part and
+    the trace at any angle where sin(angle) is not small, from the symmetric part within 8 deg of
+    a half turn (HALF_TURN_COS); tested against scipy's matrix logarithm at random rotations."""
+    e = np.empty(3)
+    orientation_error_into(np.ascontiguousarray(R_des, dtype=float),
+                           np.ascontiguousarray(R, dtype=float), e)
+    return e
 
-        return Rotation.from_matrix(E).as_rotvec()
-    w = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
-    s = 0.5 * math.sqrt(w @ w)
-    return w * (0.5 if s < 1e-12 else 0.5 * math.atan2(s, c) / s)
+
+@numba.njit(cache=True, nogil=True)
+def pose_force(x, R, J, dq, x_des, R_des, kp, kv, ko, kw, limit, clip, xdot, err, f):
+    """The pose task's f* (6,) for one robot into f: [kp (x_des - x) - kv xdot, ko e - kw omega],
+    each component clipped to +-limit (6,) where `clip`; returns the clipped components as a bit
+    mask (bit i: component i; 0 unclipped). The one implementation of `PosePD`'s law, which it
+    and the engine's compiled backend call.
+
+    x (3,), R (3, 3) the measured pose, J (6, n) [linear; angular] and dq (n,) the measured
+    velocity; kp, kv (3,), ko, kw scalars. Out: xdot (6,) = J dq (velocity, angular velocity),
+    err (6,) = (x_des - x, e), e = `orientation_error_into`(R_des, R) (what the `Tracking`
+    integral integrates), f."""
+    task_velocity(J, dq, xdot)
+    for i in range(3):
+        err[i] = x_des[i] - x[i]
+    orientation_error_into(R_des, R, err[3:])
+    for i in range(3):
+        f[i] = kp[i] * err[i] - kv[i] * xdot[i]
+        f[3 + i] = ko * err[3 + i] - kw * xdot[3 + i]
+    mask = 0
+    if clip:
+        for i in range(6):
+            if f[i] > limit[i]:
+                f[i] = limit[i]
+                mask |= 1 << i
+            elif f[i] < -limit[i]:
+                f[i] = -limit[i]
+                mask |= 1 << i
+    return mask
 
 
 class PosePD:
@@ -408,7 +494,9 @@ class PosePD:
         self.robot = robot
         self.gains = gains
         self.orientation = orientation
-        self.R_des = np.asarray(R_des, dtype=float)
+        self.R_des = np.ascontiguousarray(R_des, dtype=float)
+        if self.R_des.shape != (3, 3):
+            raise ValueError(f"the pose task's R_des is a 3 x 3 rotation, got shape {self.R_des.shape}")
         self.kp = np.asarray(gains.kp, dtype=float)
         self.kv = np.asarray(gains.kv, dtype=float)
         self.limit = np.array([gains.force_limit] * 3 + [orientation.moment_limit] * 3)
@@ -425,31 +513,42 @@ class PosePD:
             dt if dt is not None else 0.0)
 
     def command(self, q: np.ndarray, qdot: np.ndarray, x_des: np.ndarray) -> np.ndarray:
+        """f* (B, 6) at the measured (B, n) q and qdot: `pose_force` per robot at the pose
+        RobotModel.pose_terms gives; with the `Tracking` terms unclipped, then the terms clip."""
         q, qdot = np.atleast_2d(q), np.atleast_2d(qdot)
-        x_des = np.broadcast_to(np.asarray(x_des, dtype=float), (q.shape[0], 3))
-        f = np.empty((q.shape[0], 6))
-        err = np.empty(q.shape[0])
-        e6 = np.empty((q.shape[0], 6))
-        o = self.orientation
-        for b in range(q.shape[0]):
+        B = q.shape[0]
+        x_des = np.ascontiguousarray(np.broadcast_to(np.asarray(x_des, dtype=float), (B, 3)))
+        f = np.empty((B, 6))
+        err = np.empty(B)
+        e6 = np.empty((B, 6))
+        xdot = np.empty(6)
+        masks = np.empty(B, dtype=np.int64)
+        o, clip = self.orientation, self.terms is None
+        for b in range(B):
             x, R, J6 = self.robot.pose_terms(q[b])
-            v = J6 @ qdot[b]
-            e = orientation_error(self.R_des, R)
-            err[b] = float(np.linalg.norm(e))
-            e6[b, :3], e6[b, 3:] = x_des[b] - x, e
-            f[b, :3] = self.kp * (x_des[b] - x) - self.kv * v[:3]
-            f[b, 3:] = o.ko * e - o.kw * v[3:]
-        if self.terms is None:
-            over = np.abs(f) > self.limit
-            out = np.clip(f, -self.limit, self.limit)
-        else:
-            out, masks = self.terms.finish(f, x_des, e6)
-            over = (masks[:, None] >> np.arange(6)) & 1 > 0
-        self.steps += q.shape[0]
-        self.clipped_steps += int(np.count_nonzero(over.any(axis=-1)))
-        self.clipped_components += over.sum(axis=0)
+            masks[b] = pose_force(x, R, J6, np.ascontiguousarray(qdot[b], dtype=float), x_des[b],
+                                  self.R_des, self.kp, self.kv, float(o.ko), float(o.kw), self.limit,
+                                  clip, xdot, e6[b], f[b])
+            err[b] = vector_norm(e6[b, 3:])
+        if not clip:
+            f, masks = self.terms.finish(f, x_des, e6)
+        for m in masks:
+            self.count(int(m))
         self.last_orientation_error = err
-        return out
+        return f
+
+    def compiled_params(self) -> PDParams:
+        """This PD for the engine's compiled backend: `pose_force` (clipped, or unclipped and then
+        `tracking_force` on its 6 rows), as `command` calls them; the host kinematics there give
+        x, R and the 6 x n J at the measured q, and the terms' state travels as TaskPD's does."""
+        t, o = self.terms, self.orientation
+        zero = np.zeros(6)
+        tr = (True, t.kv_ff, t.ki, t.cap) if t is not None else (False, zero, zero, zero)
+        return PDParams(self.kp, self.kv, float(self.gains.force_limit), *tr, self.limit,
+                        bool(t is not None and t.tracking.integral), t.dt if t is not None else 0.0,
+                        6, float(o.ko), float(o.kw), np.ascontiguousarray(self.R_des))
+
+    count = TaskPD.count
 
     @property
     def clip_fraction(self) -> float:
@@ -483,18 +582,14 @@ class TaskDamping:
         qdot = np.atleast_2d(qdot)
         out = np.empty_like(q)
         for b in range(q.shape[0]):
-            if self.task == "position":
-                damping_torque(self.robot.jacobian(q[b]), np.ascontiguousarray(qdot[b], dtype=float),
-                               self.kv, out[b])
-                continue
-            J = self.robot.pose_terms(q[b])[2]
-            out[b] = -J.T @ (self.kv * (J @ qdot[b]))
+            damping_torque(task_jacobian(self.robot, q[b], self.task),
+                           np.ascontiguousarray(qdot[b], dtype=float), self.kv, out[b])
         return out
 
-    def compiled_params(self) -> DampingParams | None:
-        """This term for the engine's compiled backend (`spikeosc.engine.compiled`); None (run on
-        the Python backend) for the pose task, whose 6-D law is not compiled."""
-        return DampingParams(self.kv) if self.task == "position" else None
+    def compiled_params(self) -> DampingParams:
+        """This term for the engine's compiled backend (`spikeosc.engine.compiled`), which calls
+        `damping_torque` with the host's J of the episode's task (3 x n, or 6 x n for the pose)."""
+        return DampingParams(self.kv)
 
 
 # The two torque laws and the two tasks (module docstring of `AnalyticalController`).
@@ -690,7 +785,8 @@ class AnalyticalController:
                 continue
             G = self.robot.task_terms(q[b])[2]
             if self.law == "jt":
-                out[b] = task_jacobian(self.robot, q[b], self.task).T @ f[b] + G
+                analytical_torque(task_jacobian(self.robot, q[b], self.task), G,
+                                  np.ascontiguousarray(f[b]), out[b])
             else:
                 out[b] = inertia_map(self.robot, q[b], self.task, self.scale) @ f[b] + G
         return out
@@ -699,13 +795,20 @@ class AnalyticalController:
         pass
 
     def compiled_params(self) -> AnalyticalParams | None:
-        """This controller for the engine's compiled backend: the position task's laws need only
-        the host's J, G (and for the inertia law M) at the measured state, which the backend
-        computes. None (the Python backend) for the pose task, which is not compiled."""
-        if self.task != "position":
+        """This controller for the engine's compiled backend: its laws need only the host's J (of
+        the episode's task, 3 x n or 6 x n), G (and for the inertia law M) at the measured state,
+        which the backend computes. None (the Python backend) for the pose task's inertia law,
+        which is not compiled (`not_compiled` says so)."""
+        if self.not_compiled:
             return None
         inertia = self.law == "inertia"
-        return AnalyticalParams(True, inertia, self.scale if inertia else np.ones(3))
+        return AnalyticalParams(True, inertia, self.scale if inertia else np.ones(self.dim))
+
+    @property
+    def not_compiled(self) -> str:
+        """Why `compiled_params` is None ("" where it is not), for the engine's NotCompiled."""
+        return "the inertia law of the pose task is not compiled" if (
+            self.law == "inertia" and self.task == "pose") else ""
 
 
 def task_inertia_range(robot: RobotModel, joint_limit: float, n: int = 2000, seed: int = 0) -> tuple[float, float]:

@@ -41,7 +41,8 @@ class Episode:
     plant : spikeosc.sim.plant.Plant (B robots).
     controller : anything with __call__(q, f) -> tau and reset(); compiled: a NeuralController
         (its `network`) or an AnalyticalController.
-    pd : spikeosc.control.osc.TaskPD, the host's f* law (its clip counters are updated).
+    pd : spikeosc.control.osc.TaskPD (or PosePD, the pose task's 6-D f*), the host's f* law
+        (its clip counters are updated); its dimension is the task's on both backends.
     duration : s of robot time. q_start : (n,) or (B, n) start coordinates.
     target : x_des(t) for t (steps,) -> (steps, 3), e.g. a ReachTrajectory; or
     target_online : (k, t, plant) -> x_des or (x_des, xdot_des) asked each step (Python backend).

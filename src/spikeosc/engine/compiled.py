@@ -19,17 +19,19 @@ Each component of the episode gives this backend a named tuple (`compiled_params
 neural controller's `network`, a `kernels.Network`), and the compiled loop picks the law for it
 by its class (`controller_torque`, `host_torque`, `record` below: one line per component kind).
 The laws themselves are the ones the Python components call: `control.osc.task_force`,
-`tracking_force`, `analytical_torque`, `damping_torque`, `control.nullspace.posture_torque`, the
-network kernels, and the plant's `spikeosc.sim.physics`. So the two backends give the same numbers bit for bit
-wherever the host kinematics agree (tests/test_engine.py).
+`pose_force`, `tracking_force`, `analytical_torque`, `damping_torque`,
+`control.nullspace.posture_torque`, the network kernels, and the plant's `spikeosc.sim.physics`.
+So the two backends give the same numbers bit for bit wherever the host kinematics agree
+(tests/test_engine.py, tests/test_pose_compiled.py).
 
 One control step k, for the B robots (the order of `run_loop`):
   1. screen the readings (`physics.screen_readings`); stop if one coordinate was unreadable for
      more than MAX_FAULT_RUN steps in a row;
   2. per robot: host kinematics at the measured q (x, J, and Gamma_g or M where a component needs
-     them), xdot = J qdot and f* (`control.osc.task_force`, TaskPD's law; with its Tracking
-     terms `pd_force` unclipped, then `control.osc.tracking_force` on the robot's rows of the
-     terms' state, State.x_prev, z, started), the controller's
+     them; J m x n, m the PD's task dimension, with R for the pose task), xdot = J qdot and f*
+     (`control.osc.task_force`, TaskPD's law, or `pose_force`, PosePD's, with the orientation
+     error logged; with the Tracking terms unclipped, then `control.osc.tracking_force` on the
+     robot's rows of the terms' state, State.x_prev, z, started), the controller's
      torque (timed), the host terms' torques added, the reference torque, the log (its true x,
      `Plant.site_x`, is read in step 4 from the first substep's forward pass, `x_in_step`);
   3. the recorders; stop on a non-finite command;
@@ -50,8 +52,8 @@ from numba.extending import overload
 
 from spikeosc.control.nullspace import PostureParams, posture_torque
 from spikeosc.control.osc import (AnalyticalParams, DampingParams, PDParams, analytical_torque,
-                                  damping_torque, inertia_torque, pd_force, task_force, task_velocity,
-                                  tracking_force)
+                                  damping_torque, inertia_torque, pd_force, pose_force, task_force,
+                                  task_velocity, tracking_force, vector_norm)
 from spikeosc.engine import mujoco_c as C
 from spikeosc.engine.borrow import borrow
 from spikeosc.engine.recorders import RasterParams
@@ -71,12 +73,12 @@ Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr act A AT Ainv A
 PlantParams = _tuple("PlantParams", "limit_on limit motor_on tau_lin friction_on any_delta delta "
                                     "v_scale quantize_on res filter_on alpha period fault_on fault_u")
 Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref track kv_ff ki cap limit "
-                      "integral dt")
+                      "integral dt dim ko kw R_des")
 Guard = _tuple("Guard", "lo hi max_speed max_error max_fault_run")
 State = _tuple("State", "qm qd qd_est q_prev q_true qd_true last_q last_qd run faults readings "
                         "clipped clip_comp x ctrl_time counts stop x_prev z started")
-Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref")
-Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3 fric err")  # per robot
+Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref orientation_error")
+Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3 fric err R")  # per robot
 Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
 
 MAX_TERMS = 3  # host-term slots: PostureTask and TaskDamping, and one more of either kind
@@ -219,9 +221,11 @@ def _map(M, v, out, exact):
 
 
 @numba.njit(inline="always")
-def _host(mj, hb, q, x, J, G, M, jacp, full, bias, sc):
+def _host(mj, hb, q, x, J, G, M, jacp, full, bias, sc, R):
     """x, J (and Gamma_g, M) at measured q, as RobotModel.task_terms / mass_matrix compute them,
-    on host scratch data hb (row of mj.host); sc: (n,) scratch."""
+    on host scratch data hb (row of mj.host); sc: (n,) scratch. With J 6 x n (the pose task) as
+    RobotModel.pose_terms: mj_jacSite's jacr rows after jacp's (jacp (6 nv,)), and R the site's
+    orientation (site_xmat)."""
     n = mj.qpos_adr.shape[0]
     h = mj.host[hb]
     hp = C.f64(h[C.QPOS], mj.nq)
@@ -233,20 +237,27 @@ def _host(mj, hb, q, x, J, G, M, jacp, full, bias, sc):
         hv[i] = 0.0
     C.call_md(mj.fn[C.KIN], mj.m_host, h[C.DATA])
     C.call_md(mj.fn[C.COMPOS], mj.m_host, h[C.DATA])
-    C.call_jacsite(mj.fn[C.JACSITE], mj.m_host, h[C.DATA], jacp.ctypes.data, mj.site)
+    rows = J.shape[0]
+    jacr = jacp.ctypes.data + 24 * mj.nv if rows == 6 else 0
+    C.call_jacsite(mj.fn[C.JACSITE], mj.m_host, h[C.DATA], jacp.ctypes.data, jacr, mj.site)
     xs = C.f64(h[C.XPOS] + 24 * mj.site, 3)
     for i in range(3):
         x[i] = xs[i]
+    if rows == 6:
+        xm = C.f64(h[C.XMAT] + 72 * mj.site, 9)
+        for i in range(3):
+            for j in range(3):
+                R[i, j] = xm[3 * i + j]
     if mj.exact:  # J = jacp[:, dof_adr] Ainv, row by row (rows of J: Ainv^T jacp_row)
-        for r in range(3):
+        for r in range(rows):
             for c in range(n):
                 acc = 0.0
                 for i in range(n):
                     acc += jacp[r * mj.nv + mj.dof_adr[i]] * mj.Ainv[i, c]
                 J[r, c] = acc
     else:
-        Jd = np.empty((3, n))
-        for r in range(3):
+        Jd = np.empty((rows, n))
+        for r in range(rows):
             for i in range(n):
                 Jd[r, i] = jacp[r * mj.nv + mj.dof_adr[i]]
         J[:, :] = np.dot(Jd, mj.Ainv)
@@ -284,26 +295,31 @@ def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
     n = st.qm.shape[1]
     hb = np.int64(b) if mj.host.shape[0] > 1 else np.int64(0)  # typed: a prange index may be unsigned
     J, G, M, xb, part, acc, td, v = sc.J[b], sc.G[b], sc.M[b], sc.x[b], sc.part[b], sc.acc[b], sc.td[b], sc.v[b]
-    _host(mj, hb, st.qm[b], xb, J, G, M, sc.jacp[b], sc.full[b], sc.bias[b], v)
+    _host(mj, hb, st.qm[b], xb, J, G, M, sc.jacp[b], sc.full[b], sc.bias[b], v, sc.R[b])
     for i in range(3):
         st.x[b, i] = xb[i]
     fb = log.f[k, b]
-    if task.track:  # TaskPD with its Tracking terms: the PD unclipped, then the terms clip
+    if task.dim == 6:  # PosePD: clipped here, or unclipped for its Tracking terms to clip
+        mask = pose_force(xb, sc.R[b], J, st.qd[b], task.x_des[k], task.R_des, task.kp, task.kv,
+                          task.ko, task.kw, task.limit, not task.track, sc.xdot[b], sc.err[b], fb)
+        log.orientation_error[k, b] = vector_norm(sc.err[b][3:])
+    if task.track:  # with its Tracking terms: the PD unclipped, then the terms clip
         xd, err, x_des = sc.xdot[b], sc.err[b], task.x_des[k]
-        task_velocity(J, st.qd[b], xd)
-        pd_force(xb, xd, x_des, sc.zero3, task.kp, task.kv, np.inf, fb)
-        for i in range(3):
-            err[i] = x_des[i] - xb[i]
+        if task.dim == 3:
+            task_velocity(J, st.qd[b], xd)
+            pd_force(xb, xd, x_des, sc.zero3, task.kp, task.kv, np.inf, fb)
+            for i in range(3):
+                err[i] = x_des[i] - xb[i]
         mask = tracking_force(fb, x_des, err, sc.zero3, False, st.started[b] == 0, st.x_prev[b],
                               st.z[b], task.kv_ff, task.ki, task.cap, task.limit, task.integral,
                               task.dt)
         st.started[b] = 1
-    else:
+    elif task.dim == 3:
         mask = task_force(xb, J, st.qd[b], task.x_des[k], sc.zero3, task.kp, task.kv,
                           task.force_limit, sc.xdot[b], fb)
     if mask:
         st.clipped[b] += 1
-        for i in range(3):
+        for i in range(fb.shape[0]):
             if mask >> i & 1:
                 st.clip_comp[b, i] += 1
     t_start = C.now(mj.fn, sc.ts[b])
@@ -480,7 +496,9 @@ def controller_params(ctrl, what: str = "controller"):
         p = fn()
         if isinstance(p, AnalyticalParams):
             return p
-    raise NotCompiled(f"the {what} {type(ctrl).__name__} has no compiled implementation")
+    why = getattr(ctrl, "not_compiled", "")
+    raise NotCompiled(f"the {what} {type(ctrl).__name__} has no compiled implementation"
+                      + (f" ({why})" if why else ""))
 
 
 def term_params(term):
@@ -513,7 +531,7 @@ def check(episode) -> None:
         raise NotCompiled("the episode has on_step hooks (Python callables)")
     if episode.target_online is not None:
         raise NotCompiled("the episode's target is asked for online (a Python callable)")
-    pd_params(episode.pd)  # first: a pose task's PD is why its (pose) controller has no form either
+    pd_params(episode.pd)
     ctrl = controller_params(episode.controller)
     if episode.reference is not None:
         ref = controller_params(episode.reference, "reference")
@@ -605,9 +623,17 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
             raise ValueError(f"controller control period {ctrl_obj.control_period} != plant's {dt}")
     t = np.arange(steps) * dt
     x_des = np.ascontiguousarray(np.broadcast_to(episode.target(t), (steps, 3)), dtype=float)
+    dim = int(pd_params(pd).dim)  # the task's: f* (B, dim), J dim x n (3, or 6 for the pose)
+    for c in (ctrl_obj, ref_obj):  # the compiled loop writes f* of dim into each: refuse a mismatch
+        takes = (sum(1 for s in c.inputs if s.startswith("f")) if hasattr(c, "inputs")
+                 else getattr(c, "dim", dim)) if c is not None else dim
+        if takes != dim:
+            raise ValueError(f"the {type(c).__name__} takes f* of {takes}; the task PD gives {dim}")
     log = {"t": t, "q": np.empty((steps, B, n)), "q_meas": np.empty((steps, B, n)),
            "x_des": np.broadcast_to(x_des[:, None, :], (steps, B, 3)).copy(),
-           "f": np.empty((steps, B, 3)), "tau": np.empty((steps, B, n))}
+           "f": np.empty((steps, B, dim)), "tau": np.empty((steps, B, n))}
+    if dim == 6:
+        log["orientation_error"] = np.empty((steps, B))
     if ref_obj is not None:
         log["tau_ref"] = np.empty((steps, B, n))
     if episode.host:
@@ -616,7 +642,7 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     ctrl_obj.reset()
     meas = plant.reset(episode.q_start)
     if hasattr(ctrl_obj, "prime"):
-        ctrl_obj.prime(meas.q, np.zeros((B, 3)))
+        ctrl_obj.prime(meas.q, np.zeros((B, dim)))
     for c in (*episode.host, *episode.recorders):
         if hasattr(c, "reset"):
             c.reset()
@@ -663,10 +689,11 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
                 int(ctrl_obj.transport_step) if neural else 0, bool(episode.host), ref_obj is not None,
                 bool(pp.tracking),
                 *(np.ascontiguousarray(a, dtype=float) for a in (pp.kv_ff, pp.ki, pp.cap, pp.limit)),
-                bool(pp.integral), float(pp.dt))
+                bool(pp.integral), float(pp.dt), dim, float(pp.ko), float(pp.kw),
+                np.ascontiguousarray(pp.R_des, dtype=float))
     # the tracking terms' state (last target sample, integrals): the engine's copies, handed
     # back to the PD after the run (step 4)
-    x_prev, z, started = pd.terms.state(B) if pp.tracking else (np.zeros((B, 3)), np.zeros((B, 3)), False)
+    x_prev, z, started = pd.terms.state(B) if pp.tracking else (np.zeros((B, 3)), np.zeros((B, dim)), False)
     guard_obj = DivergenceGuard(robot)
     guard = Guard(np.asarray(guard_obj.lo, dtype=float), np.asarray(guard_obj.hi, dtype=float),
                   float(guard_obj.MAX_SPEED), float(guard_obj.MAX_ERROR), int(MAX_FAULT_RUN))
@@ -674,19 +701,19 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     qd = np.ascontiguousarray(meas.qdot, dtype=float)
     st = State(qm, qd, plant.qdot_est, plant.q_meas_prev, plant.q, plant.qdot, qm.copy(), qd.copy(),
                np.zeros((B, n), dtype=np.int64), np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64),
-               np.zeros(B, dtype=np.int64), np.zeros((B, 3), dtype=np.int64), np.zeros((B, 3)),
+               np.zeros(B, dtype=np.int64), np.zeros((B, dim), dtype=np.int64), np.zeros((B, 3)),
                np.zeros(B), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64), x_prev, z,
                np.full(B, int(started), dtype=np.int64))
     nv = int(m.nv)
-    sc = Scratch(np.empty((B, 3, n)), np.zeros((B, n)), np.zeros((B, n, n)), np.empty((B, 3 * nv)),
+    sc = Scratch(np.empty((B, dim, n)), np.zeros((B, n)), np.zeros((B, n, n)), np.empty((B, dim * nv)),
                  np.empty((B, nv, nv)), np.empty((B, nv)), np.empty((B, 3)), np.empty((B, n)),
-                 np.empty((B, n)), np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)),
+                 np.empty((B, n)), np.empty((B, n)), np.empty((B, n)), np.empty((B, dim)),
                  np.zeros((B, 2), dtype=np.int64), np.empty((B, n)), np.zeros(3), np.empty((B, 3, n)),
-                 np.empty((B, 3)))
+                 np.empty((B, dim)), np.zeros((B, 3, 3)))
     empty = np.zeros((1, 1, 1))
     log["x"] = np.empty((steps, B, 3))
     lg = Log(log["q"], log["q_meas"], log["x"], log["f"], log["tau"], log.get("tau_ctrl", empty),
-             log.get("tau_ref", empty))
+             log.get("tau_ref", empty), log.get("orientation_error", empty[0]))
     # 3. chunks, with the progress callback between them (at run_loop's cadence)
     k = 0
     try:

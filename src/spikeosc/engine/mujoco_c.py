@@ -47,19 +47,19 @@ STEP, KIN, COMPOS, COMVEL, JACSITE, RNE, TENDON, MAKEM, FULLM, CLOCK = range(10)
 CLOCK_MONOTONIC = 1  # Linux and macOS
 
 # address table columns per MjData
-QPOS, QVEL, CTRL, QFRC, XPOS, WARN_BADQACC, DATA = range(7)
+QPOS, QVEL, CTRL, QFRC, XPOS, WARN_BADQACC, DATA, XMAT = range(8)
 
 
 def addresses(ds) -> np.ndarray:
-    """(len(ds), 7) int64 addresses of each MjData's arrays the compiled code reads or writes."""
+    """(len(ds), 8) int64 addresses of each MjData's arrays the compiled code reads or writes."""
     w = int(mujoco.mjtWarning.mjWARN_BADQACC)
     rows = []
     for d in ds:
         number = d.warning.number  # a view into mjData (checked: its address is stable)
         rows.append([d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data,
                      d.qfrc_applied.ctypes.data, d.site_xpos.ctypes.data,
-                     number.ctypes.data + w * number.strides[0], d._address])
-    return np.array(rows, dtype=np.int64).reshape(len(rows), 7)
+                     number.ctypes.data + w * number.strides[0], d._address, d.site_xmat.ctypes.data])
+    return np.array(rows, dtype=np.int64).reshape(len(rows), 8)
 
 
 @intrinsic
@@ -87,18 +87,18 @@ def call_mdp(typingctx, fn, m, d, p):
 
 
 @intrinsic
-def call_jacsite(typingctx, fn, m, d, jacp, site):
-    """mj_jacSite(m, d, jacp, NULL, site)."""
+def call_jacsite(typingctx, fn, m, d, jacp, jacr, site):
+    """mj_jacSite(m, d, jacp, jacr, site); jacr 0: NULL (the translational rows alone)."""
     def codegen(context, builder, sig, args):
         vp = ir.IntType(8).as_pointer()
         i32 = ir.IntType(32)
         fty = ir.FunctionType(ir.VoidType(), [vp, vp, vp, vp, i32])
         f = builder.inttoptr(args[0], fty.as_pointer())
         builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
-                         builder.inttoptr(args[3], vp), ir.Constant(vp, None),
-                         builder.trunc(args[4], i32)])
+                         builder.inttoptr(args[3], vp), builder.inttoptr(args[4], vp),
+                         builder.trunc(args[5], i32)])
         return context.get_dummy_value()
-    return types.none(fn, m, d, jacp, site), codegen
+    return types.none(fn, m, d, jacp, jacr, site), codegen
 
 
 @intrinsic

@@ -83,7 +83,7 @@ def run_reach(
     `host` adds host terms of the caller's (an adaptive pool, `spikeosc.runtime.adaptive.
     AdaptiveTerm`) after those. The episode runs on the engine (`spikeosc.engine.run`): compiled
     unless a component has no compiled form (an on_step hook, a Nengo controller, an adaptive
-    pool, the pose task or the inertia law), which `log["python_because"]` names.
+    pool or the inertia law), which `log["python_because"]` names.
 
     task "pose": the end effector also holds the orientation it has at the start pose (the
     nominal posture) through every reach (control.osc.PosePD, a 6-D f*), and its goals are drawn
@@ -94,7 +94,7 @@ def run_reach(
 
     `tracking` (control.osc.Tracking; default the profile's, else off) adds the host's velocity
     feedforward and/or integral to f*, for the analytical and the neural controller alike (the
-    position task's on either backend; the pose task's PosePD runs on the Python one)."""
+    position task's TaskPD and the pose task's PosePD, on either backend)."""
     if profile is not None:
         gains, posture, damping_on_host = profile.gains, profile.posture, profile.damping_on_host
         orientation = profile.orientation if orientation is None else orientation
