@@ -38,6 +38,7 @@ and filters, not what was learned. `section()` returns robot 0's learned pool as
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
@@ -202,59 +203,103 @@ def draw_pool(n: int, lo, hi, cfg: AdaptiveConfig, neuron: str = "qif",
     )
 
 
-@njit(cache=True, nogil=True)
-def adaptive_period(kind, input_mode, dt, n_sub, x, lo, inv_half, enc, g, c, S, D, P, rng, spiked,
-                    idx, s, ring, delays, play, k0, a_filt, act, dec, out, train, gain, leak):
-    """Steps 1-5 of the module docstring for B robots over one control period.
+# What the engine's compiled backend needs of an AdaptiveTerm (`AdaptiveTerm.compiled_params`),
+# and what the term's own call passes to `adaptive_robot`: the pool's constants, each robot's
+# neuron, transport and filter state, decoders and counters (views of the term's arrays, so
+# both backends leave the term in the same state).
+#   kind, input_mode  the neuron model's kernel code, the encoder feed's (`INPUT_CODE`)
+#   dt, n_sub         the neural step [s] and steps per control period
+#   lo, inv_half (d,) the input scaling; enc (N, d); g, c (N,) the affine drive
+#   S, D, P, rng, spiked, idx   the model's runtime rows (`runtime.kernels.LAYOUT`)
+#   s (B, d)          the last scaled inputs; ring (B, R, N), delays, play (B, N) the transport
+#   k0                the transport clock at the episode's first control step (the engine's
+#                     period k starts at k0 + k n_sub)
+#   a_filt            the host filter's coefficient; act (B, N) activities [Hz]
+#   dec (B, N, n)     decoders; out (B, n) decoded torques; train (B, n) the training signal
+#   gain, leak        kappa T / (N <a^2>) and decay T (both 0: frozen, no learning)
+#   still_speed       the training signal's rest weighting [rad/s] (0: none)
+#   clipped (B,), max_abs (B, n)  input values clipped, largest |torque| decoded, per robot
+AdaptiveParams = namedtuple("AdaptiveParams", "kind input_mode dt n_sub lo inv_half enc g c S D P rng "
+                                              "spiked idx s ring delays play k0 a_filt act dec out "
+                                              "train gain leak still_speed clipped max_abs")
 
-    x (B, d) raw inputs; lo, inv_half (d,) scaling; enc (N, d); g, c (N,) affine drive; S, D, P,
-    rng, spiked, idx the model's runtime rows as `runtime.kernels.LAYOUT` describes them;
-    s (B, d) scratch; ring (B, R, N), delays, play (B, N) transport; a_filt the filter
-    coefficient; act (B, N) activities [Hz]; dec (B, N, n) decoders; out (B, n) decoded torques;
-    train (B, n) training signal; gain = kappa T / (N <a^2>) (0: frozen); leak = decay T.
-    Returns the number of input values clipped."""
-    B, d = x.shape
-    N = enc.shape[0]
-    n_out = dec.shape[2]
-    inv_dt = 1.0 / dt
+
+@njit(cache=True, nogil=True)
+def adaptive_robot(p, b, k0, q, qd, J, f, out):
+    """Steps 1-5 of the module docstring for robot b over one control period, the transport's
+    steps k0..k0+n_sub-1; p an `AdaptiveParams`. q, qd (n,) the measured state (the inputs: q,
+    then qd where the pool has 2n); J (m, n), f (m,) the task Jacobian and f* of the same step
+    (read only while learning); out (n,) the decoded torque. Both backends call this: the term's
+    `__call__` through `adaptive_period`, the engine's compiled loop per robot.
+
+    0. The training signal u_pd = J^T f* (through BLAS, as NumPy's J.T @ f), weighted by
+       exp(-(|qd| / still_speed)^2) with `still_speed`; only while learning (p.gain > 0)."""
+    N, d = p.enc.shape
+    n_out = p.dec.shape[2]
+    n = q.shape[0]
+    inv_dt = 1.0 / p.dt
+    learn = p.gain > 0.0
+    train = p.train[b]
+    if learn:  # 0.
+        train[:] = np.dot(J.T, f)
+        if p.still_speed > 0.0:
+            acc = 0.0
+            for i in range(n):
+                acc += qd[i] * qd[i]
+            speed = math.sqrt(acc) / p.still_speed
+            w = math.exp(-(speed * speed))
+            for j in range(n_out):
+                train[j] *= w
     clipped = 0
-    for b in range(B):
+    s = p.s[b]
+    for k in range(d):  # 1.
+        y = ((q[k] if k < n else qd[k - n]) - p.lo[k]) * p.inv_half[k] - 1.0
+        if y > 1.0:
+            y = 1.0
+            clipped += 1
+        elif y < -1.0:
+            y = -1.0
+            clipped += 1
+        elif y != y:  # NaN: keep the last scaled value
+            continue
+        s[k] = y
+    drv = p.D[0, b]
+    for i in range(N):  # 2.
+        acc = 0.0
         for k in range(d):
-            y = (x[b, k] - lo[k]) * inv_half[k] - 1.0
-            if y > 1.0:
-                y = 1.0
-                clipped += 1
-            elif y < -1.0:
-                y = -1.0
-                clipped += 1
-            elif y != y:  # NaN: keep the last scaled value
-                continue
-            s[b, k] = y
-        drv = D[0, b]
+            acc += p.enc[i, k] * s[k]
+        drv[i] = p.g[i] * acc + p.c[i]
+    hold_drive(p.kind, p.D, b)
+    ring, play, act = p.ring[b], p.play[b], p.act[b]
+    for m in range(p.n_sub):  # 2.-4.
+        k = k0 + m
+        runtime_step(p.kind, 0, p.S, p.D, p.P, p.rng, b, p.dt, p.input_mode, p.spiked[b], p.idx[b])
+        transport_push(ring, k, p.spiked[b], p.delays)
+        transport_pop(ring, k, play)
+        lowpass_step(act, play, p.a_filt, inv_dt)
+    dec, top = p.dec[b], p.max_abs[b]
+    for j in range(n_out):  # 4.
+        acc = 0.0
         for i in range(N):
-            acc = 0.0
-            for k in range(d):
-                acc += enc[i, k] * s[b, k]
-            drv[i] = g[i] * acc + c[i]
-        hold_drive(kind, D, b)
-        for m in range(n_sub):
-            k = k0 + m
-            runtime_step(kind, 0, S, D, P, rng, b, dt, input_mode, spiked[b], idx[b])
-            transport_push(ring[b], k, spiked[b], delays)
-            transport_pop(ring[b], k, play[b])
-            lowpass_step(act[b], play[b], a_filt, inv_dt)
-        a = act[b]
-        for j in range(n_out):
-            acc = 0.0
-            for i in range(N):
-                acc += a[i] * dec[b, i, j]
-            out[b, j] = acc
-        if gain > 0.0 or leak > 0.0:
-            for i in range(N):
-                ga = gain * a[i]
-                for j in range(n_out):
-                    dec[b, i, j] += ga * train[b, j] - leak * dec[b, i, j]
-    return clipped
+            acc += act[i] * dec[i, j]
+        out[j] = acc
+        v = abs(acc)
+        if v > top[j] or v != v:  # as np.maximum: a NaN stays
+            top[j] = v
+    if learn or p.leak > 0.0:  # 5.
+        for i in range(N):
+            ga = p.gain * act[i]
+            for j in range(n_out):
+                dec[i, j] += ga * train[j] - p.leak * dec[i, j]
+    p.clipped[b] += clipped
+
+
+@njit(cache=True, nogil=True)
+def adaptive_period(p, k0, q, qd, J, f):
+    """`adaptive_robot` for each of the B robots (rows of q, qd (B, n), J (B, m, n), f (B, m)),
+    their torques into p.out."""
+    for b in range(q.shape[0]):
+        adaptive_robot(p, b, k0, q[b], qd[b], J[b], f[b], p.out[b])
 
 
 def input_box(profile, n: int, speed_range: float, velocity: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -312,9 +357,9 @@ class AdaptiveTerm:
         self.decoders = np.ascontiguousarray(
             np.broadcast_to(np.asarray(pool.decoders, dtype=float), (self.batch, N, self.n))).copy()
         self.trained_s = float(pool.info.get("trained_s", 0.0))
-        self.clipped_inputs = 0
+        self._clipped = np.zeros(self.batch, dtype=np.int64)  # per robot (`adaptive_robot` counts)
+        self._max_abs = np.zeros((self.batch, self.n))
         self.steps = 0
-        self.max_abs_torque = np.zeros(self.n)
         self.reset()
 
     def _mean_sq_rate(self) -> float:
@@ -322,6 +367,16 @@ class AdaptiveTerm:
         d = self._enc.shape[1]
         S = rng.uniform(-1.0, 1.0, size=(500, d))
         return float(np.mean(self.model.rates(self.model.drive(S @ self._enc.T, d), self.pool.params) ** 2))
+
+    @property
+    def clipped_inputs(self) -> int:
+        """Input values clipped to the pool's box, over every call and robot."""
+        return int(self._clipped.sum())
+
+    @property
+    def max_abs_torque(self) -> np.ndarray:
+        """The largest |torque| the pool has decoded, per joint, over every call and robot."""
+        return self._max_abs.max(axis=0)
 
     @property
     def learning(self) -> bool:
@@ -352,41 +407,56 @@ class AdaptiveTerm:
         self._play = np.zeros((B, N))
         self.activities = np.zeros((B, N))
         self._out = np.zeros((B, self.n))
+        self._train = np.zeros((B, self.n))
         self._k = 0
 
-    def training_signal(self, q: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """u_pd = J(q)^T f* per robot, (B, n); J is the task's (3-D position, or 6-D pose when f*
-        has a moment too)."""
-        from spikeosc.control.osc import task_jacobian
-
-        out = np.empty((q.shape[0], self.n))
-        task = "pose" if f.shape[1] == 6 else "position"
-        for b in range(q.shape[0]):
-            out[b] = task_jacobian(self.robot, q[b], task).T @ f[b]
-        return out
-
-    def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
-        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
-        qdot = np.atleast_2d(np.asarray(qdot, dtype=np.float64))
-        x = np.ascontiguousarray(np.concatenate([q, qdot], axis=1) if self.velocity else q)
-        learn = self.learning and f is not None
-        train = self.training_signal(q, np.atleast_2d(f)) if learn else np.zeros((self.batch, self.n))
-        if learn and self.config.still_speed > 0:
-            speed = np.linalg.norm(qdot, axis=1) / self.config.still_speed
-            train *= np.exp(-speed**2)[:, None]
+    def _params(self, learn: bool) -> AdaptiveParams:
         T = self.control_period
         gain = self.config.learning_rate * T / (self.n_neurons * self.mean_sq_rate) if learn else 0.0
         leak = self.config.decay * T if learn else 0.0
-        self.clipped_inputs += adaptive_period(
-            type(self.model).KIND, INPUT_CODE[self.config.input_mode], self.dt, self.n_sub, x,
-            self._lo, self._inv_half, self._enc, self._g, self._c, self._S, self._D, self._P,
-            self._rng, self._spiked, self._idx, self._s, self._ring, self._delays, self._play,
-            self._k, self._a, self.activities, self.decoders, self._out, train, gain, leak)
+        return AdaptiveParams(
+            type(self.model).KIND, INPUT_CODE[self.config.input_mode], self.dt, self.n_sub, self._lo,
+            self._inv_half, self._enc, self._g, self._c, self._S, self._D, self._P, self._rng,
+            self._spiked, self._idx, self._s, self._ring, self._delays, self._play, self._k, self._a,
+            self.activities, self.decoders, self._out, self._train, gain, leak,
+            float(self.config.still_speed), self._clipped, self._max_abs)
+
+    def compiled_params(self) -> AdaptiveParams:
+        """The term for the engine's compiled backend: its arrays as views (the run updates the
+        neurons, transport, filters, decoders and counters in place) and the learning scalars
+        as they are now; `advanced` hands the clocks and training time back after the run."""
+        return self._params(self.learning)
+
+    def advanced(self, calls: int) -> None:
+        """The bookkeeping of `calls` control periods run by the compiled backend: the transport
+        clock, the call count and the training time (summed call by call, as `__call__` sums it,
+        to the same last bit)."""
+        self._k += calls * self.n_sub
+        self.steps += calls
+        if self.learning:
+            for _ in range(calls):
+                self.trained_s += self.control_period
+
+    def __call__(self, q: np.ndarray, qdot: np.ndarray, f: np.ndarray | None = None) -> np.ndarray:
+        """The decoded torques (B, n) of one control period at the measured q, qdot (B, n),
+        learning from f* (B, 3), or (B, 6) for the pose task: the training signal is then
+        J(q)^T f* with the pose Jacobian (linear rows, then angular)."""
+        from spikeosc.control.osc import task_jacobian
+
+        q = np.ascontiguousarray(np.atleast_2d(q), dtype=np.float64)
+        qdot = np.ascontiguousarray(np.atleast_2d(qdot), dtype=np.float64)
+        learn = self.learning and f is not None
+        if learn:
+            f = np.ascontiguousarray(np.atleast_2d(f), dtype=np.float64)
+            task = "pose" if f.shape[1] == 6 else "position"
+            J = np.stack([task_jacobian(self.robot, q[b], task) for b in range(q.shape[0])])
+        else:  # not read
+            f, J = np.zeros((q.shape[0], 3)), np.zeros((q.shape[0], 3, self.n))
+        adaptive_period(self._params(learn), self._k, q, qdot, J, f)
         self._k += self.n_sub
         self.steps += 1
         if learn:
-            self.trained_s += T
-        np.maximum(self.max_abs_torque, np.abs(self._out).max(axis=0), out=self.max_abs_torque)
+            self.trained_s += self.control_period
         return self._out.copy()
 
     def section(self, robot_index: int = 0) -> CompiledAdaptive:
