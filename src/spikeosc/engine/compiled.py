@@ -55,6 +55,7 @@ from spikeosc.engine import mujoco_c as C
 from spikeosc.engine.borrow import borrow
 from spikeosc.engine.recorders import RasterParams
 from spikeosc.runtime import kernels
+from spikeosc.runtime.adaptive import AdaptiveParams, adaptive_robot
 from spikeosc.sim import physics
 
 
@@ -115,23 +116,27 @@ def _controller_torque(c, b, k_net, q, f, J, G, out):
     return None
 
 
-def host_torque(term, J, M, q, qd, f, out):
-    """A host term's torque (n,) for one robot into out."""
+def host_torque(term, b, k, J, M, q, qd, f, out):
+    """A host term's torque (n,) for robot b at control step k into out."""
 
 
 @overload(host_torque)
-def _host_torque(term, J, M, q, qd, f, out):
+def _host_torque(term, b, k, J, M, q, qd, f, out):
     cls = getattr(term, "instance_class", None)
     if cls is PostureParams:
-        def posture(term, J, M, q, qd, f, out):
+        def posture(term, b, k, J, M, q, qd, f, out):
             posture_torque(J, M, q, qd, term.rest, term.kp, term.kd, out)
         return posture
     if cls is DampingParams:
-        def damping(term, J, M, q, qd, f, out):
+        def damping(term, b, k, J, M, q, qd, f, out):
             damping_torque(J, qd, term.kv, out)
         return damping
+    if cls is AdaptiveParams:  # its period k runs the transport's steps from k0 + k n_sub
+        def adaptive(term, b, k, J, M, q, qd, f, out):
+            adaptive_robot(term, b, term.k0 + k * term.n_sub, q, qd, J, f, out)
+        return adaptive
     if cls is Off:
-        return lambda term, J, M, q, qd, f, out: None
+        return lambda term, b, k, J, M, q, qd, f, out: None
     return None
 
 
@@ -176,17 +181,17 @@ def _present(seq) -> list[int]:
     return [i for i, t in enumerate(seq.types) if getattr(t, "instance_class", None) is not Off]
 
 
-def host_sum(seq, J, M, q, qd, f, td, acc):
-    """acc = the sum of the host terms' torques (seq, Off slots skipped), in the episode's order
-    (as run_loop's); acc is left alone without terms."""
+def host_sum(seq, b, k, J, M, q, qd, f, td, acc):
+    """acc = the sum of the host terms' torques (seq, Off slots skipped) for robot b at control
+    step k, in the episode's order (as run_loop's); acc is left alone without terms."""
 
 
 @overload(host_sum)
-def _host_sum(seq, J, M, q, qd, f, td, acc):
-    body = ("    host_torque(seq[{i}], J, M, q, qd, f, td)\n"
+def _host_sum(seq, b, k, J, M, q, qd, f, td, acc):
+    body = ("    host_torque(seq[{i}], b, k, J, M, q, qd, f, td)\n"
             "    for j in range(acc.shape[0]):\n"
             "        acc[j] = td[j] if {first} else acc[j] + td[j]")
-    return _unrolled("host_sum", "J, M, q, qd, f, td, acc", body, _present(seq))
+    return _unrolled("host_sum", "b, k, J, M, q, qd, f, td, acc", body, _present(seq))
 
 
 def record_all(seq, k, ctrl):
@@ -309,7 +314,7 @@ def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
         for i in range(n):
             log.tau_ctrl[k, b, i] = part[i]
             acc[i] = 0.0
-        host_sum((t0, t1, t2), J, M, st.qm[b], st.qd[b], fb, td, acc)
+        host_sum((t0, t1, t2), np.int64(b), k, J, M, st.qm[b], st.qd[b], fb, td, acc)
         for i in range(n):
             part[i] = part[i] + acc[i]
     for i in range(n):
@@ -482,7 +487,7 @@ def controller_params(ctrl, what: str = "controller"):
 def term_params(term):
     fn = getattr(term, "compiled_params", None)
     p = fn() if fn is not None else None
-    if not isinstance(p, (PostureParams, DampingParams)):
+    if not isinstance(p, (PostureParams, DampingParams, AdaptiveParams)):
         raise NotCompiled(f"the host term {type(term).__name__} has no compiled implementation")
     return p
 
@@ -516,7 +521,9 @@ def check(episode) -> None:
         if not isinstance(ref, AnalyticalParams):
             raise NotCompiled("a neural reference controller has no compiled implementation")
     for term in episode.host:
-        term_params(term)
+        if isinstance(term_params(term), AdaptiveParams) and getattr(episode.pd, "dim", 3) != 3:
+            raise NotCompiled(f"the host term {type(term).__name__} learns from J^T f*, and the compiled "
+                              "backend's host J is the 3-D position task's (a 6-D pose f* runs on Python)")
     if len(episode.host) > MAX_TERMS:
         raise NotCompiled(f"{len(episode.host)} host terms; the compiled backend takes at most {MAX_TERMS}")
     for rec in episode.recorders:
@@ -705,6 +712,9 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
         plant.time += dt
     if neural:
         ctrl_obj.advanced(calls)
+    for h in episode.host:  # a term with state of its own (the adaptive pool's clocks)
+        if hasattr(h, "advanced"):
+            h.advanced(calls)
     stop = None
     if st.stop[0] >= 0:
         kept, code, b, i = (int(v) for v in st.stop)
