@@ -20,7 +20,8 @@ neural controller's `network`, a `kernels.Network`), and the compiled loop picks
 by its class (`controller_torque`, `host_torque`, `record` below: one line per component kind).
 The laws themselves are the ones the Python components call: `control.osc.task_force`,
 `tracking_force`, `analytical_torque`, `damping_torque`, `control.nullspace.posture_torque`, the
-network kernels, and the plant's `spikeosc.sim.physics`. So the two backends give the same numbers bit for bit
+network kernels, the adaptive pool's `runtime.adaptive.adaptive_robot`, and the plant's
+`spikeosc.sim.physics`. So the two backends give the same numbers bit for bit
 wherever the host kinematics agree (tests/test_engine.py).
 
 One control step k, for the B robots (the order of `run_loop`):
@@ -79,7 +80,7 @@ Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref")
 Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3 fric err")  # per robot
 Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
 
-MAX_TERMS = 3  # host-term slots: PostureTask and TaskDamping, and one more of either kind
+MAX_TERMS = 3  # host-term slots: PostureTask, TaskDamping and an AdaptiveTerm (any kinds, in order)
 # stop codes (State.stop = [step, code, robot, coordinate])
 BLIND, BAD_COMMAND, BAD_STATE = 1, 2, 3
 # State.counts: controller calls, plant steps

@@ -1,8 +1,11 @@
 """The adaptive pool: spiking neurons whose decoders learn online (PES) to cancel what the
 controller's model lacks -- friction, a payload, wrong link masses.
 
-A host term of the closed loop (`spikeosc.sim.loop.run_loop(..., host=[term])`):
+A host term of the closed loop (`spikeosc.engine.Episode(..., host=[term])`):
 ``tau_adapt = term(q, qdot, f)`` each control step, added to the controller's joint torques.
+Both engine backends run it through one compiled function, `adaptive_robot` (one robot, one
+period): the Python backend's call (`run_loop`) for each robot, the compiled backend per robot
+inside its loop (`compiled_params`; `engine.compiled.host_torque`), so they give the same bits.
 It is the dynamics adaptation of DeWolf et al. 2016 (Proc. R. Soc. B 283: 20162134) on this
 project's emulated substrate. Per robot and control period:
 
@@ -32,7 +35,9 @@ The decoders are one set per robot (B robots each learn their own arm) and persi
 episodes: `reset()` (called by the loop at an episode start) restarts the neurons, transport
 and filters, not what was learned. `section()` returns robot 0's learned pool as a
 `spikeosc.nef.compiled.CompiledAdaptive`, the controller file's optional adaptive section;
-`AdaptiveTerm(..., pool=section)` starts from it again.
+`AdaptiveTerm(..., pool=section)` starts from it again. After a compiled run the term's
+clocks (call count, training time, the transport's step) are handed back (`advanced`); its
+arrays (neurons, transport, filters, decoders, per-robot counters) were updated in place.
 """
 
 from __future__ import annotations
