@@ -29,10 +29,14 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections import namedtuple
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numba
 import numpy as np
+
+from spikeosc.engine import mujoco_c as C
 
 BUILTIN_SHAPES = ("circle", "square", "star", "figure-eight")
 SHAPE_ALIASES = {"figure8": "figure-eight", "eight": "figure-eight", "figure_eight": "figure-eight"}
@@ -308,3 +312,39 @@ def parse_perturbation(spec: str) -> Perturbation:
         if len(parts) > 3:
             axes = _parse_axes(parts[3], spec)
     return Perturbation(kind=kind, amplitude=amp, frequency=freq, axes=axes, period=period, text=text)
+
+
+# ------------------------------------------------------------------ the online surface target
+# The host's target on a moving surface, for both engine backends (`experiments.draw.SurfaceTarget`
+# calls `surface_targets` with these; the compiled backend, `engine.compiled`, from its loop):
+# adr (B, 2) int64 addresses of each robot's MjData xpos, xmat; nbody; body the surface's body;
+# hz its half-thickness (m, body centre to the top face); local (steps, 3) the target's path in
+# the surface frame; alpha, dt the velocity filter's gain and the control period; started (1,)
+# int64 (0 before the episode's first step), prev, vel (B, 3) the filter's state.
+SurfaceParams = namedtuple("SurfaceParams", "adr nbody body hz local alpha dt started prev vel")
+
+
+@numba.njit(cache=True, nogil=True)
+def surface_targets(p, k, x, v):
+    """x, v (B, 3): each robot's target at control step k and its filtered velocity.
+
+    1. The surface frame from the plant's MjData (as a motion tracker reads it): R the body's
+       rotation, origin o = body position + hz R[:, 2] (the centre of the top face).
+    2. x = o + R local[k] (the product through BLAS, as NumPy's R @ local).
+    3. The velocity, a low-pass of the difference: v = 0 at the episode's first step, else
+       v += alpha ((x - x_prev) / dt - v); x_prev = x.
+    """
+    first = p.started[0] == 0
+    for b in range(p.adr.shape[0]):
+        xpos = C.f64(p.adr[b, 0] + 24 * p.body, 3)
+        R = C.f64(p.adr[b, 1] + 72 * p.body, 9).reshape((3, 3))
+        Rl = np.dot(R, p.local[k])
+        for i in range(3):
+            x[b, i] = (xpos[i] + R[i, 2] * p.hz) + Rl[i]
+            if first:
+                p.vel[b, i] = 0.0
+            else:
+                p.vel[b, i] = p.vel[b, i] + p.alpha * ((x[b, i] - p.prev[b, i]) / p.dt - p.vel[b, i])
+            p.prev[b, i] = x[b, i]
+            v[b, i] = p.vel[b, i]
+    p.started[0] = 1

@@ -8,7 +8,8 @@
 1. `run` picks the backend: "compiled" (`spikeosc.engine.compiled`, whole chunks of control
    steps in one Numba call) when every component has a compiled implementation, else "python"
    (`spikeosc.sim.loop.run_loop`). User hooks have none: `hooks` (on_step callables), a
-   `target_online` callable, a host term, controller or recorder without `compiled_params()`.
+   `target_online`, host term, controller or recorder without `compiled_params()` (declared
+   ones: the drawing's `SurfaceTarget` and `SceneRecorder`, `SpikeRaster`).
    backend="compiled" raises `NotCompiled` naming the component instead of falling back.
 2. Both backends return the same log: t, q, q_meas, x, x_des, f, tau (time first, then robots),
    tau_ctrl with host terms, tau_ref with a reference, sensor_faults, sensor_fault_readings,
@@ -44,10 +45,12 @@ class Episode:
     pd : spikeosc.control.osc.TaskPD, the host's f* law (its clip counters are updated).
     duration : s of robot time. q_start : (n,) or (B, n) start coordinates.
     target : x_des(t) for t (steps,) -> (steps, 3), e.g. a ReachTrajectory; or
-    target_online : (k, t, plant) -> x_des or (x_des, xdot_des) asked each step (Python backend).
+    target_online : (k, t, plant) -> x_des or (x_des, xdot_des) asked each step; compiled with
+        a `compiled_params()` (`control.drawing.SurfaceParams`, the drawing's SurfaceTarget).
     host : host terms term(q, qdot, f) -> (B, n) added to the controller's torque.
     reference : a controller evaluated on the same (q_meas, f*) into log["tau_ref"].
-    recorders : declared recorders (`SpikeRaster`), run by either backend.
+    recorders : declared recorders (`SpikeRaster`, the drawing's `SceneRecorder`), run by either
+        backend after the step's log, before the plant step.
     hooks : on_step(k) callables, Python backend only.
     """
 
@@ -110,7 +113,7 @@ def _run_python(ep: Episode, on_progress, progress_every: int) -> dict[str, np.n
     from spikeosc.sim.loop import run_loop
 
     calls = (*ep.recorders, *ep.hooks)
-    for rec in ep.recorders:
+    for rec in (*ep.recorders, ep.target_online):
         if hasattr(rec, "reset"):
             rec.reset()
 

@@ -70,12 +70,12 @@ Mj = _tuple("Mj", "fn m_plant m_host plant host qpos_adr dof_adr act A AT Ainv A
 PlantParams = _tuple("PlantParams", "limit_on limit motor_on tau_lin friction_on any_delta delta "
                                     "v_scale quantize_on res filter_on alpha period fault_on fault_u")
 Task = _tuple("Task", "kp kv force_limit x_des n_sub k_net0 has_terms has_ref track kv_ff ki cap limit "
-                      "integral dt")
+                      "integral dt online own_law")
 Guard = _tuple("Guard", "lo hi max_speed max_error max_fault_run")
 State = _tuple("State", "qm qd qd_est q_prev q_true qd_true last_q last_qd run faults readings "
                         "clipped clip_comp x ctrl_time counts stop x_prev z started")
 Log = _tuple("Log", "q q_meas x f tau tau_ctrl tau_ref")
-Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3 fric err")  # per robot
+Scratch = _tuple("Scratch", "J G M jacp full bias x part acc td v xdot ts tau zero3 fric err v_des")  # per robot
 Off = _tuple("Off", "off")  # an absent reference, no host terms, no recorders
 
 MAX_TERMS = 3  # host-term slots: PostureTask and TaskDamping, and one more of either kind
@@ -141,7 +141,13 @@ def record(rec, k, ctrl):
 
 @overload(record)
 def _record(rec, k, ctrl):
+    from spikeosc.robots.drawing_scene import SceneParams, scene_record  # (drawing_scene imports the engine)
+
     cls = getattr(rec, "instance_class", None)
+    if cls is SceneParams:
+        def scene(rec, k, ctrl):
+            scene_record(rec, k)
+        return scene
     if cls is RasterParams:
         def raster(rec, k, ctrl):
             if rec.k0 <= k < rec.k1:
@@ -154,6 +160,25 @@ def _record(rec, k, ctrl):
         return raster
     if cls is Off:
         return lambda rec, k, ctrl: None
+    return None
+
+
+def target_step(tg, k, x_des, v_des):
+    """An online target's x_des, v_des (B, 3) at control step k; nothing for a target given up
+    front (x_des filled before the run, v_des zero)."""
+
+
+@overload(target_step)
+def _target_step(tg, k, x_des, v_des):
+    from spikeosc.control.drawing import SurfaceParams, surface_targets  # (drawing imports the engine)
+
+    cls = getattr(tg, "instance_class", None)
+    if cls is SurfaceParams:
+        def surface(tg, k, x_des, v_des):
+            surface_targets(tg, k, x_des, v_des)
+        return surface
+    if cls is Off:
+        return lambda tg, k, x_des, v_des: None
     return None
 
 
@@ -274,28 +299,34 @@ def _plant_x(mj, b, out):
 
 
 @numba.njit(cache=True, nogil=True)  # a call, not inlined: a parfor body must not see its writes (they were lost)
-def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
+def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2, lm, ls):
     """Step 2 for robot b: host kinematics, f*, the controller (timed), host terms, reference, log.
-    Touches only robot b's rows (and its host scratch data), so robots may run on threads."""
+    Touches only robot b's rows (and its host scratch data), so robots may run on threads. With
+    task.own_law the analytical laws' J and Gamma_g come from their own robot model (lm, its
+    scratch ls), as the Python AnalyticalController computes them, not from the plant's."""
     n = st.qm.shape[1]
     hb = np.int64(b) if mj.host.shape[0] > 1 else np.int64(0)  # typed: a prange index may be unsigned
     J, G, M, xb, part, acc, td, v = sc.J[b], sc.G[b], sc.M[b], sc.x[b], sc.part[b], sc.acc[b], sc.td[b], sc.v[b]
     _host(mj, hb, st.qm[b], xb, J, G, M, sc.jacp[b], sc.full[b], sc.bias[b], v)
+    Jl, Gl = J, G
+    if task.own_law:
+        Jl, Gl = ls.J[b], ls.G[b]
+        _host(lm, hb, st.qm[b], ls.x[b], Jl, Gl, ls.M[b], ls.jacp[b], ls.full[b], ls.bias[b], v)
     for i in range(3):
         st.x[b, i] = xb[i]
     fb = log.f[k, b]
     if task.track:  # TaskPD with its Tracking terms: the PD unclipped, then the terms clip
-        xd, err, x_des = sc.xdot[b], sc.err[b], task.x_des[k]
+        xd, err, x_des = sc.xdot[b], sc.err[b], task.x_des[k, b]
         task_velocity(J, st.qd[b], xd)
         pd_force(xb, xd, x_des, sc.zero3, task.kp, task.kv, np.inf, fb)
         for i in range(3):
             err[i] = x_des[i] - xb[i]
-        mask = tracking_force(fb, x_des, err, sc.zero3, False, st.started[b] == 0, st.x_prev[b],
+        mask = tracking_force(fb, x_des, err, sc.v_des[b], task.online, st.started[b] == 0, st.x_prev[b],
                               st.z[b], task.kv_ff, task.ki, task.cap, task.limit, task.integral,
                               task.dt)
         st.started[b] = 1
     else:
-        mask = task_force(xb, J, st.qd[b], task.x_des[k], sc.zero3, task.kp, task.kv,
+        mask = task_force(xb, J, st.qd[b], task.x_des[k, b], sc.v_des[b], task.kp, task.kv,
                           task.force_limit, sc.xdot[b], fb)
     if mask:
         st.clipped[b] += 1
@@ -303,7 +334,7 @@ def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
             if mask >> i & 1:
                 st.clip_comp[b, i] += 1
     t_start = C.now(mj.fn, sc.ts[b])
-    controller_torque(c, b, k_net, st.qm[b], fb, J, G, part)
+    controller_torque(c, b, k_net, st.qm[b], fb, Jl, Gl, part)
     st.ctrl_time[b] += C.now(mj.fn, sc.ts[b]) - t_start
     if task.has_terms:
         for i in range(n):
@@ -321,7 +352,7 @@ def _control_robot(b, k, k_net, mj, task, st, log, sc, c, ref, t0, t1, t2):
     if not mj.x_in_step:  # else the plant's first substep gives it (`_plant_step`)
         _plant_x(mj, b, log.x[k, b])
     if task.has_ref:
-        controller_torque((ref,), b, k_net, st.qm[b], fb, J, G, log.tau_ref[k, b])
+        controller_torque((ref,), b, k_net, st.qm[b], fb, Jl, Gl, log.tau_ref[k, b])
 
 
 @numba.njit(cache=True, nogil=True)  # a call, not inlined: a parfor body must not see its writes (they were lost)
@@ -380,11 +411,11 @@ _plant_step_inline = numba.njit(inline="always")(_plant_step.py_func)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _control_parallel(k, k_net, mj, task, st, log, sc, c0, c1, c2, c3, c4, c5, ref, t0, t1, t2):
+def _control_parallel(k, k_net, mj, task, st, log, sc, c0, c1, c2, c3, c4, c5, ref, t0, t1, t2, lm, ls):
     # every argument a flat named tuple (what a parfor takes into its threads); the slots are
     # tupled again inside each robot's iteration
     for b in numba.prange(st.qm.shape[0]):
-        _control_robot(b, k, k_net, mj, task, st, log, sc, (c0, c1, c2, c3, c4, c5), ref, t0, t1, t2)
+        _control_robot(b, k, k_net, mj, task, st, log, sc, (c0, c1, c2, c3, c4, c5), ref, t0, t1, t2, lm, ls)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -395,7 +426,7 @@ def _plant_parallel(mj, pl, st, log, k, sc):
 
 @numba.njit(inline="always")
 def _state_bad(mj, guard, st, x_des_k):
-    """True where DivergenceGuard.check_state would give a reason."""
+    """True where DivergenceGuard.check_state would give a reason (x_des_k: (B, 3))."""
     B, n = st.qm.shape
     for b in range(B):
         if C.i32(mj.plant[b, C.WARN_BADQACC], 1)[0] > 0:
@@ -409,7 +440,7 @@ def _state_bad(mj, guard, st, x_des_k):
                 return True
         e = 0.0
         for i in range(3):
-            d = st.x[b, i] - x_des_k[i]
+            d = st.x[b, i] - x_des_k[b, i]
             e += d * d
         if np.sqrt(e) > guard.max_error:
             return True
@@ -417,13 +448,15 @@ def _state_bad(mj, guard, st, x_des_k):
 
 
 @numba.njit(cache=True, nogil=True)
-def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref, t, recs):
+def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref, t, recs, tg, lm, ls):
     """Control steps k_begin..k_end-1 of the episode; returns the next step to run (k_end, or
     the step after a stop, with State.stop filled). c: the controller's six slots, t: the host
-    terms' MAX_TERMS slots; parallel: steps 2 and 4 with the robots on Numba's threads."""
+    terms' MAX_TERMS slots, tg: the online target (or Off); lm, ls: the analytical laws' own robot
+    model and its scratch (task.own_law; else mj and sc, unused); parallel: steps 2 and 4 with the
+    robots on Numba's threads."""
     # views without reference counts (`borrow`: the caller holds the arrays for this call)
-    mj, pl, task, guard, st, log, sc, c, ref, t, recs = borrow((mj, pl, task, guard, st, log, sc, c, ref,
-                                                                t, recs))
+    mj, pl, task, guard, st, log, sc, c, ref, t, recs, tg, lm, ls = borrow((mj, pl, task, guard, st, log, sc,
+                                                                            c, ref, t, recs, tg, lm, ls))
     B, n = st.qm.shape
     for k in range(k_begin, k_end):
         worst = physics.screen_readings(st.qm, st.qd, st.last_q, st.last_qd, st.run, st.faults,
@@ -431,13 +464,14 @@ def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref
         if worst >= 0 and st.run[worst // n, worst % n] > guard.max_fault_run:
             st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k, BLIND, worst // n, worst % n
             return k
+        target_step(tg, k, task.x_des[k], sc.v_des)
         k_net = task.k_net0 + k * task.n_sub
         if parallel:
             _control_parallel(k, k_net, mj, task, st, log, sc, c[0], c[1], c[2], c[3], c[4], c[5],
-                              ref, t[0], t[1], t[2])
+                              ref, t[0], t[1], t[2], lm, ls)
         else:
             for b in range(B):
-                _control_robot_inline(b, k, k_net, mj, task, st, log, sc, c, ref, t[0], t[1], t[2])
+                _control_robot_inline(b, k, k_net, mj, task, st, log, sc, c, ref, t[0], t[1], t[2], lm, ls)
         st.counts[CALLS] += 1
         record_all(recs, k, c)
         for b in range(B):
@@ -496,10 +530,23 @@ def pd_params(pd) -> PDParams:
 
 
 def recorder_params(rec):
+    from spikeosc.robots.drawing_scene import SceneParams
+
     fn = getattr(rec, "compiled_params", None)
     p = fn() if fn is not None else None
-    if not isinstance(p, RasterParams):
+    if not isinstance(p, (RasterParams, SceneParams)):
         raise NotCompiled(f"the recorder {type(rec).__name__} has no compiled implementation")
+    return p
+
+
+def target_params(target):
+    """The compiled form of an online target (`control.drawing.SurfaceParams`)."""
+    from spikeosc.control.drawing import SurfaceParams
+
+    fn = getattr(target, "compiled_params", None)
+    p = fn() if fn is not None else None
+    if not isinstance(p, SurfaceParams):
+        raise NotCompiled("the episode's online target has no compiled implementation (a Python callable)")
     return p
 
 
@@ -508,20 +555,20 @@ def check(episode) -> None:
     if episode.hooks:
         raise NotCompiled("the episode has on_step hooks (Python callables)")
     if episode.target_online is not None:
-        raise NotCompiled("the episode's target is asked for online (a Python callable)")
+        target_params(episode.target_online)
     pd_params(episode.pd)  # first: a pose task's PD is why its (pose) controller has no form either
     ctrl = controller_params(episode.controller)
     if episode.reference is not None:
         ref = controller_params(episode.reference, "reference")
         if not isinstance(ref, AnalyticalParams):
             raise NotCompiled("a neural reference controller has no compiled implementation")
+    law_robot(episode)
     for term in episode.host:
         term_params(term)
     if len(episode.host) > MAX_TERMS:
         raise NotCompiled(f"{len(episode.host)} host terms; the compiled backend takes at most {MAX_TERMS}")
     for rec in episode.recorders:
-        recorder_params(rec)
-        if not isinstance(ctrl, kernels.Network):
+        if isinstance(recorder_params(rec), RasterParams) and not isinstance(ctrl, kernels.Network):
             raise NotCompiled("a spike raster needs a neural controller")
 
 
@@ -576,6 +623,46 @@ def slots(ctrl) -> tuple:
     return (ctrl,) + (Off(0),) * 5
 
 
+def _scratch(B: int, n: int, nv: int) -> Scratch:
+    """Per-robot scratch for n coordinates on a model of nv dofs."""
+    return Scratch(np.empty((B, 3, n)), np.zeros((B, n)), np.zeros((B, n, n)), np.empty((B, 3 * nv)),
+                   np.empty((B, nv, nv)), np.empty((B, nv)), np.empty((B, 3)), np.empty((B, n)),
+                   np.empty((B, n)), np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)),
+                   np.zeros((B, 2), dtype=np.int64), np.empty((B, n)), np.zeros(3), np.empty((B, 3, n)),
+                   np.empty((B, 3)), np.zeros((B, 3)))
+
+
+def law_robot(episode):
+    """The robot model of the episode's analytical controller and reference where it is not the
+    plant's (None where it is, or where neither is analytical): the Python AnalyticalController
+    computes J and Gamma_g on its own model, so the compiled backend does too (the drawing's
+    controller is derived for Neurobot, its plant is the scene built from it, whose MJCF round
+    trip rounds the robot's numbers at ~1e-7). Raises NotCompiled for two different ones."""
+    plant_robot = episode.plant.robot
+    own = []
+    for obj, what in ((episode.controller, "controller"), (episode.reference, "reference")):
+        if obj is not None and isinstance(controller_params(obj, what), AnalyticalParams):
+            r = getattr(obj, "robot", None)
+            if r is not None and r is not plant_robot and r.model is not plant_robot.model:
+                own.append(r)
+    if len({id(r) for r in own}) > 1:
+        raise NotCompiled("the analytical controller and reference use two different robot models")
+    if own and own[0].n != plant_robot.n:
+        raise NotCompiled(f"the analytical law's robot has {own[0].n} coordinates, the plant's {plant_robot.n}")
+    return own[0] if own else None
+
+
+def _law_mj(mj, robot, host_data) -> Mj:
+    """mj with the host side (model, scratch data, addresses, coordinate map, site) of robot's own
+    model, for the analytical laws' J and Gamma_g (`_host`; the plant's fields are unused there)."""
+    Ainv = np.ascontiguousarray(robot.Ainv, dtype=float)
+    return mj._replace(m_host=robot.model._address, host=C.addresses(host_data),
+                       qpos_adr=np.ascontiguousarray(robot.qpos_adr, dtype=np.int64),
+                       dof_adr=np.ascontiguousarray(robot.dof_adr, dtype=np.int64), Ainv=Ainv,
+                       AinvT=np.ascontiguousarray(Ainv.T), exact=exact_map(Ainv), site=int(robot.site_id),
+                       nv=int(robot.model.nv), nq=int(robot.model.nq), want_g=True, want_m=False)
+
+
 PARALLEL_MIN_B = 8  # robots below which threads cost more than they give (two parfor launches a step)
 
 
@@ -588,6 +675,7 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     from spikeosc.sim.loop import MAX_FAULT_RUN, DivergenceGuard, blind_reason, finish_log
 
     check(episode)
+    law = law_robot(episode)  # the analytical laws' own robot model, where it is not the plant's
     plant, pd, robot, cfg = episode.plant, episode.pd, episode.plant.robot, episode.plant.config
     ctrl_obj, ref_obj = episode.controller, episode.reference
     dt = cfg.control_period
@@ -600,9 +688,13 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
         if abs(ctrl_obj.control_period - dt) > 1e-12:
             raise ValueError(f"controller control period {ctrl_obj.control_period} != plant's {dt}")
     t = np.arange(steps) * dt
-    x_des = np.ascontiguousarray(np.broadcast_to(episode.target(t), (steps, 3)), dtype=float)
-    log = {"t": t, "q": np.empty((steps, B, n)), "q_meas": np.empty((steps, B, n)),
-           "x_des": np.broadcast_to(x_des[:, None, :], (steps, B, 3)).copy(),
+    online = episode.target_online is not None
+    if online:  # filled step by step (`target_step`)
+        x_des = np.empty((steps, B, 3))
+    else:
+        x_des = np.broadcast_to(np.broadcast_to(episode.target(t), (steps, 3))[:, None, :],
+                                (steps, B, 3)).astype(float)
+    log = {"t": t, "q": np.empty((steps, B, n)), "q_meas": np.empty((steps, B, n)), "x_des": x_des,
            "f": np.empty((steps, B, 3)), "tau": np.empty((steps, B, n))}
     if ref_obj is not None:
         log["tau_ref"] = np.empty((steps, B, n))
@@ -613,9 +705,10 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     meas = plant.reset(episode.q_start)
     if hasattr(ctrl_obj, "prime"):
         ctrl_obj.prime(meas.q, np.zeros((B, 3)))
-    for c in (*episode.host, *episode.recorders):
+    for c in (*episode.host, *episode.recorders, episode.target_online):
         if hasattr(c, "reset"):
             c.reset()
+    tg = target_params(episode.target_online) if online else Off(0)
     ctrl = controller_params(ctrl_obj)
     ref = controller_params(ref_obj, "reference") if ref_obj is not None else Off(0)
     terms = tuple(term_params(h) for h in episode.host)
@@ -658,7 +751,7 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
                 int(ctrl_obj.transport_step) if neural else 0, bool(episode.host), ref_obj is not None,
                 bool(pp.tracking),
                 *(np.ascontiguousarray(a, dtype=float) for a in (pp.kv_ff, pp.ki, pp.cap, pp.limit)),
-                bool(pp.integral), float(pp.dt))
+                bool(pp.integral), float(pp.dt), online, law is not None)
     # the tracking terms' state (last target sample, integrals): the engine's copies, handed
     # back to the PD after the run (step 4)
     x_prev, z, started = pd.terms.state(B) if pp.tracking else (np.zeros((B, 3)), np.zeros((B, 3)), False)
@@ -672,12 +765,9 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
                np.zeros(B, dtype=np.int64), np.zeros((B, 3), dtype=np.int64), np.zeros((B, 3)),
                np.zeros(B), np.zeros(2, dtype=np.int64), np.full(4, -1, dtype=np.int64), x_prev, z,
                np.full(B, int(started), dtype=np.int64))
-    nv = int(m.nv)
-    sc = Scratch(np.empty((B, 3, n)), np.zeros((B, n)), np.zeros((B, n, n)), np.empty((B, 3 * nv)),
-                 np.empty((B, nv, nv)), np.empty((B, nv)), np.empty((B, 3)), np.empty((B, n)),
-                 np.empty((B, n)), np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)),
-                 np.zeros((B, 2), dtype=np.int64), np.empty((B, n)), np.zeros(3), np.empty((B, 3, n)),
-                 np.empty((B, 3)))
+    sc = _scratch(B, n, int(m.nv))
+    law_data = _host_data(law.model, B if parallel else 1) if law is not None else []
+    lm, ls = (mj, sc) if law is None else (_law_mj(mj, law, law_data), _scratch(B, n, int(law.model.nv)))
     empty = np.zeros((1, 1, 1))
     log["x"] = np.empty((steps, B, 3))
     lg = Log(log["q"], log["q_meas"], log["x"], log["f"], log["tau"], log.get("tau_ctrl", empty),
@@ -687,13 +777,15 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     try:
         while k < steps:
             end = min(steps, (k // progress_every + 1) * progress_every)
-            k = run_chunk(k, end, parallel, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref, terms, recs)
+            k = run_chunk(k, end, parallel, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref, terms, recs, tg, lm, ls)
             if st.stop[0] >= 0:
                 break
             if on_progress is not None and k % progress_every == 0:
                 on_progress(k, steps)
     finally:
         _return_host_data(robot.model, host_data)
+        if law is not None:
+            _return_host_data(law.model, law_data)
     # 4. the components' own bookkeeping, as if they had been called step by step
     calls, plant_steps = int(st.counts[CALLS]), int(st.counts[PLANT_STEPS])
     pd.steps += calls * B

@@ -31,13 +31,15 @@ import mujoco
 import numpy as np
 
 import spikeosc
-from spikeosc.control.drawing import ShapePath, make_shape, parse_perturbation
+from spikeosc.control.drawing import (ShapePath, SurfaceParams, make_shape, parse_perturbation,
+                                     surface_targets)
 from spikeosc.control.osc import Gains, TaskPD
 from spikeosc.control.trajectory import ik
 from spikeosc.experiments.io import write_json, write_npz
 from spikeosc.experiments.metrics import EpisodeParts, episode_metrics
-from spikeosc.robots.drawing_scene import (PenFriction, SceneConfig, SceneIds, pen_normal_force,
-                                          scene_robot, write_scene)
+from spikeosc.engine import mujoco_c as C
+from spikeosc.robots.drawing_scene import (PenFriction, SceneConfig, SceneIds, SceneParams, scene_addresses,
+                                          scene_record, scene_robot, write_scene)
 from spikeosc import engine
 from spikeosc.sim.loop import Controller
 from spikeosc.sim.plant import Plant, PlantConfig
@@ -111,16 +113,26 @@ class DrawResult:
 
 class SurfaceTarget:
     """The host's target: the shape's current point in the surface frame, mapped to the world by
-    the surface's tracked pose; with its velocity, from a filtered difference."""
+    the surface's tracked pose; with its velocity, from a filtered difference.
 
-    def __init__(self, cfg: DrawConfig, shape: ShapePath, ids: SceneIds, pen_radius: float, dt: float):
+    A declared online target of the engine (`target_online`): its path in the surface frame is
+    known up front (`local`, for every control step of the drawing), only the frame is read
+    online; `control.drawing.surface_targets` does that on either backend (`compiled_params`)."""
+
+    def __init__(self, cfg: DrawConfig, shape: ShapePath, ids: SceneIds, pen_radius: float, dt: float,
+                 plant: Plant):
         self.cfg, self.shape, self.ids, self.dt = cfg, shape, ids, dt
         self.r = pen_radius
         self.hz = cfg.scene.surface_half_size[2]
         self.uv0 = shape(0.0)[0]
-        self._prev: np.ndarray | None = None
-        self._vel = None
         self.alpha = 1.0 if cfg.tracker_filter_tau <= 0 else dt / (cfg.tracker_filter_tau + dt)
+        t = np.arange(int(round(cfg.duration / dt))) * dt
+        self.path = np.array([self.local(tk)[0] for tk in t]).reshape(len(t), 3)
+        B = plant.batch
+        self.params = SurfaceParams(
+            np.array([[d.xpos.ctypes.data, d.xmat.ctypes.data] for d in plant.data], dtype=np.int64),
+            int(plant.model.nbody), int(ids.surface_body), float(self.hz), self.path, float(self.alpha),
+            float(dt), np.zeros(1, dtype=np.int64), np.zeros((B, 3)), np.zeros((B, 3)))
 
     def local(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Target (u, v, h) of the pen centre in the surface frame and its velocity there."""
@@ -133,32 +145,29 @@ class SurfaceTarget:
         uv, uv_dot = self.shape(t - c.t_draw)
         return np.array([*uv, h_press]), np.array([*uv_dot, 0.0])
 
-    def frame(self, d: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """Origin (centre of the top face) and rotation of the surface frame in the world."""
-        R = d.xmat[self.ids.surface_body].reshape(3, 3)
-        return d.xpos[self.ids.surface_body] + R[:, 2] * self.hz, R.copy()
+    def reset(self) -> None:
+        """A new episode: the velocity filter starts again at the first step."""
+        self.params.started[0] = 0
 
     def __call__(self, k: int, t: float, plant: Plant) -> tuple[np.ndarray, np.ndarray]:
         B = plant.batch
-        x = np.empty((B, 3))
-        for b, d in enumerate(plant.data):
-            o, R = self.frame(d)
-            x[b] = o + R @ self.local(t)[0]
-        if self._prev is None:
-            self._vel = np.zeros((B, 3))
-        else:
-            self._vel = self._vel + self.alpha * ((x - self._prev) / self.dt - self._vel)
-        self._prev = x
-        return x, self._vel.copy()
+        x, v = np.empty((B, 3)), np.empty((B, 3))
+        surface_targets(self.params, k, x, v)
+        return x, v
+
+    def compiled_params(self) -> SurfaceParams:
+        return self.params
 
 
 class SceneRecorder:
-    """on_step hook: logs the world's state at step k, then moves the shaker for the next period."""
+    """The drawing's recorder (an episode recorder, either backend): logs the world's state at
+    step k, applies the pen friction for the next period, then moves the shaker
+    (`robots.drawing_scene.scene_record`)."""
 
     def __init__(self, plant: Plant, tracker: SurfaceTarget, disp: np.ndarray, rest: np.ndarray):
         self.plant, self.tracker, self.disp, self.rest = plant, tracker, disp, rest
         T, B, m = len(disp), plant.batch, plant.model
-        self.ids = tracker.ids
+        self.ids = ids = tracker.ids
         self.surface_origin = np.empty((T, B, 3))
         self.surface_rot = np.empty((T, B, 3, 3))
         self.shaker_pos = np.empty((T, B, 3))
@@ -169,21 +178,21 @@ class SceneRecorder:
         self.friction_force = np.empty((T, B, 3))
         self.site = plant.robot.site_id
         sc = tracker.cfg.scene
-        self.friction = PenFriction(m, self.ids, sc.friction, sc.slip_speed, sc.pen_radius)
+        self.friction = PenFriction(m, ids, sc.friction, sc.slip_speed, sc.pen_radius)
+        shaker = np.ascontiguousarray(np.asarray(rest, dtype=float) + np.asarray(disp, dtype=float))
+        self.params = SceneParams(
+            C.FN, m._address, C.contact_layout(), scene_addresses(plant.data), self.friction.pen_body,
+            ids.surface_body, ids.pen_geom, ids.surface_geom, int(self.site), ids.mocap, int(m.nq),
+            int(m.nbody), int(m.ngeom), float(tracker.hz), float(sc.friction), float(sc.slip_speed**2),
+            float(sc.pen_radius), shaker, self.surface_origin, self.surface_rot, self.shaker_pos,
+            self.normal_force, self.pen_local, self.qpos, self.mocap_pos, self.friction_force,
+            np.zeros((4, 6)), np.zeros(6))
 
     def __call__(self, k: int) -> None:
-        m = self.plant.model
-        for b, d in enumerate(self.plant.data):
-            o, R = self.tracker.frame(d)
-            self.surface_origin[k, b] = o
-            self.surface_rot[k, b] = R
-            self.pen_local[k, b] = R.T @ (d.site_xpos[self.site] - o)
-            self.normal_force[k, b] = fn = pen_normal_force(m, d, self.ids)
-            self.friction_force[k, b] = self.friction.apply(d, fn)
-            self.qpos[k, b] = d.qpos
-            self.shaker_pos[k, b] = d.mocap_pos[self.ids.mocap]
-            self.mocap_pos[k, b] = d.mocap_pos[self.ids.mocap]
-            d.mocap_pos[self.ids.mocap] = self.rest + self.disp[k]
+        scene_record(self.params, k)
+
+    def compiled_params(self) -> SceneParams:
+        return self.params
 
 
 def draw_metrics(log: dict[str, np.ndarray], cfg: DrawConfig, plant_cfg: PlantConfig, b: int = 0) -> dict:
@@ -267,9 +276,11 @@ def run_draw(
     on_progress: Callable[[int, int], None] | None = None,
     extra_params: dict | None = None,
     host=(),
+    backend: str = "auto",
 ) -> DrawResult:
     """Run the drawing task; the perturbation draws from `np.random.default_rng(seed)`. `host`:
-    host terms added to the controller's torques (the adaptive pool, `spikeosc.runtime.adaptive`)."""
+    host terms added to the controller's torques (the adaptive pool, `spikeosc.runtime.adaptive`);
+    backend: the engine's (`engine.run`; both give the same log bit for bit)."""
     cfg.validate()
     shape = make_shape(cfg.shape, cfg.size, cfg.speed)
     pert = parse_perturbation(cfg.perturb)
@@ -285,19 +296,20 @@ def run_draw(
     # The shaker's pose for the period after step k is the perturbation at t_{k+1}.
     disp = pert.displacement(t + dt, np.random.default_rng(seed), start=cfg.t_draw, ramp=cfg.ramp)
     rest = np.array(plant.model.body_pos[mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_BODY, "shaker")])
-    tracker = SurfaceTarget(cfg, shape, ids, cfg.scene.pen_radius, dt)
+    tracker = SurfaceTarget(cfg, shape, ids, cfg.scene.pen_radius, dt, plant)
     x0 = cfg.scene.surface_top + tracker.local(0.0)[0]
     q_start = ik(robot, x0, np.zeros(robot.n))
     rec = SceneRecorder(plant, tracker, disp, rest)
     pd = TaskPD(cfg.gains())
     t0 = time.perf_counter()
-    # the online target and the shaker's hook run on the engine's Python backend
+    # the online target and the scene recorder are declared components: either backend runs
+    # them ("auto": compiled unless another component, e.g. a host term, has no compiled form)
     ep = engine.Episode(plant, controller, pd, cfg.duration, q_start, target_online=tracker,
-                        reference=reference, hooks=(rec,), host=tuple(host))
-    log = engine.run(ep, on_progress=on_progress)
+                        reference=reference, recorders=(rec,), host=tuple(host))
+    log = engine.run(ep, backend=backend, on_progress=on_progress)
     wall = time.perf_counter() - t0
     kept = len(log["t"])  # fewer than steps when the run was stopped (run_loop's guard)
-    local = np.array([tracker.local(tk)[0] for tk in t[:kept]])
+    local = tracker.path[:kept]
     log.update(
         surface_origin=rec.surface_origin[:kept], surface_rot=rec.surface_rot[:kept],
         shaker_pos=rec.shaker_pos[:kept], normal_force=rec.normal_force[:kept],

@@ -30,13 +30,16 @@ The surface frame has its origin at the centre of the top face and its axes alon
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import mujoco
+import numba
 import numpy as np
 
 from spikeosc.atomic import atomic_write
+from spikeosc.engine import mujoco_c as C
 from spikeosc.robots.model import RobotModel, builtin_path
 
 PEN_GEOM = "pen_tip"
@@ -166,14 +169,64 @@ class SceneIds:
 
 def pen_normal_force(m: mujoco.MjModel, d: mujoco.MjData, ids: SceneIds) -> float:
     """Normal force (N) between the pen tip and the surface in the last step; 0 without contact."""
-    total = 0.0
-    wrench = np.zeros(6)
-    for i in range(d.ncon):
-        c = d.contact[i]
-        if {int(c.geom1), int(c.geom2)} == {ids.pen_geom, ids.surface_geom} and c.efc_address >= 0:
-            mujoco.mj_contactForce(m, d, i, wrench)
-            total += wrench[0]
-    return float(total)
+    return float(C.pair_normal_force(C.FN, m._address, d._address, C.contact_layout(), ids.pen_geom,
+                                     ids.surface_geom, np.zeros(6)))
+
+
+OBJ_BODY = int(mujoco.mjtObj.mjOBJ_BODY)
+
+
+@numba.njit(cache=True, nogil=True)
+def _point_velocity(fn, m, d, xpos, body, p, v, out):
+    # mj_objectVelocity gives (angular, linear) at the body's frame origin, world axes; out =
+    # linear + angular x (p - xpos[body])
+    C.call_objvel(fn[C.OBJVEL], m, d, OBJ_BODY, body, v.ctypes.data, 0)
+    r0, r1, r2 = p[0] - xpos[3 * body], p[1] - xpos[3 * body + 1], p[2] - xpos[3 * body + 2]
+    out[0] = v[3] + (v[1] * r2 - v[2] * r1)
+    out[1] = v[4] + (v[2] * r0 - v[0] * r2)
+    out[2] = v[5] + (v[0] * r1 - v[1] * r0)
+
+
+@numba.njit(cache=True, nogil=True)
+def pen_friction(fn, m, d, xpos, xmat, xipos, geom_xpos, xfrc, pen, surf, pen_geom, mu, vs2, r, f_n,
+                 sc, F):
+    """`PenFriction.apply` on one robot's MjData d (the arrays: its flat views); sc (4, 6) scratch,
+    F (3,) the force on the pen (world, N).
+
+    1. Clear both bodies' xfrc_applied; without contact (f_n <= 0) or friction, F = 0.
+    2. The contact point p = pen centre - r n (n the surface's normal, R[:, 2]); the slip
+       velocity w of the pen's point p over the surface's, its in-plane part w - (w . n) n.
+    3. F = -mu f_n w / sqrt(|w|^2 + v_s^2) on the pen at p, -F on the surface: each body's
+       xfrc_applied (force, and the torque (p - xipos) x force about its centre of mass).
+    """
+    for j in range(6):
+        xfrc[6 * pen + j] = 0.0
+        xfrc[6 * surf + j] = 0.0
+    if f_n <= 0.0 or mu <= 0.0:
+        for i in range(3):
+            F[i] = 0.0
+        return
+    n, p, w, vs = sc[0], sc[1], sc[2], sc[3]
+    for i in range(3):
+        n[i] = xmat[9 * surf + 3 * i + 2]
+        p[i] = geom_xpos[3 * pen_geom + i] - r * n[i]
+    _point_velocity(fn, m, d, xpos, pen, p, vs, w)
+    _point_velocity(fn, m, d, xpos, surf, p, vs, F)
+    for i in range(3):
+        w[i] = w[i] - F[i]
+    wn = w[0] * n[0] + w[1] * n[1] + w[2] * n[2]
+    for i in range(3):
+        w[i] = w[i] - wn * n[i]
+    s = np.sqrt((w[0] * w[0] + w[1] * w[1] + w[2] * w[2]) + vs2)
+    for i in range(3):
+        F[i] = -mu * f_n * w[i] / s
+    for body, sign in ((pen, 1.0), (surf, -1.0)):
+        f0, f1, f2 = sign * F[0], sign * F[1], sign * F[2]
+        r0, r1, r2 = p[0] - xipos[3 * body], p[1] - xipos[3 * body + 1], p[2] - xipos[3 * body + 2]
+        xfrc[6 * body], xfrc[6 * body + 1], xfrc[6 * body + 2] = f0, f1, f2
+        xfrc[6 * body + 3] = r1 * f2 - r2 * f1
+        xfrc[6 * body + 4] = r2 * f0 - r0 * f2
+        xfrc[6 * body + 5] = r0 * f1 - r1 * f0
 
 
 class PenFriction:
@@ -183,32 +236,78 @@ class PenFriction:
     (in-plane part), and the friction force F = -mu f_n w / sqrt(|w|^2 + v_s^2) on the pen, -F on
     the surface, at the contact point, with f_n the last step's normal force. Below the slip
     speed v_s the force fades in linearly (viscous), so there is no chatter at reversals; there
-    is also no true stiction, which a sliding pen does not need.
+    is also no true stiction, which a sliding pen does not need. The law is `pen_friction`,
+    which the scene recorder runs on either engine backend.
     """
 
     def __init__(self, m: mujoco.MjModel, ids: SceneIds, mu: float, slip_speed: float, pen_radius: float):
         self.m, self.ids, self.mu, self.vs, self.r = m, ids, mu, slip_speed, pen_radius
         self.pen_body = int(m.geom_bodyid[ids.pen_geom])
-        self._v = np.zeros(6)
+        self._sc = np.zeros((4, 6))
 
     def apply(self, d: mujoco.MjData, fn: float) -> np.ndarray:
         """Set the friction forces in d.xfrc_applied; returns the force on the pen (world, N)."""
-        pen, surf = self.pen_body, self.ids.surface_body
-        d.xfrc_applied[pen] = 0.0
-        d.xfrc_applied[surf] = 0.0
-        if fn <= 0.0 or self.mu <= 0.0:
-            return np.zeros(3)
-        n = d.xmat[surf].reshape(3, 3)[:, 2]
-        p = d.geom_xpos[self.ids.pen_geom] - self.r * n  # contact point
-        w = self._point_velocity(d, pen, p) - self._point_velocity(d, surf, p)
-        w = w - (w @ n) * n
-        F = -self.mu * fn * w / np.sqrt(w @ w + self.vs**2)
-        for body, sign in ((pen, 1.0), (surf, -1.0)):
-            d.xfrc_applied[body, :3] = sign * F
-            d.xfrc_applied[body, 3:] = np.cross(p - d.xipos[body], sign * F)
+        F = np.zeros(3)
+        pen_friction(C.FN, self.m._address, d._address, d.xpos.reshape(-1), d.xmat.reshape(-1),
+                     d.xipos.reshape(-1), d.geom_xpos.reshape(-1), d.xfrc_applied.reshape(-1),
+                     self.pen_body, self.ids.surface_body, self.ids.pen_geom, float(self.mu),
+                     float(self.vs**2), float(self.r), float(fn), self._sc, F)
         return F
 
-    def _point_velocity(self, d: mujoco.MjData, body: int, p: np.ndarray) -> np.ndarray:
-        # mj_objectVelocity gives (angular, linear) at the body's frame origin, world axes.
-        mujoco.mj_objectVelocity(self.m, d, mujoco.mjtObj.mjOBJ_BODY, body, self._v, 0)
-        return self._v[3:] + np.cross(self._v[:3], p - d.xpos[body])
+
+# ------------------------------------------------------------------ the scene recorder's law
+# What the drawing's scene recorder (`experiments.draw.SceneRecorder`) runs after each control
+# step, on either engine backend (the compiled one dispatches on this class, `engine.compiled`):
+# fn, m: MuJoCo's function table and the model's address; lay: `mujoco_c.ContactLayout`;
+# adr (B, ADR_COLUMNS) int64 addresses of each robot's MjData and arrays (`scene_addresses`);
+# ids and sizes: pen body, surface body, pen geom, surface geom, ee site, mocap row, nq, nbody,
+# ngeom; hz (m,
+# the surface's half-thickness), mu, vs2 (slip speed squared), r (pen radius); shaker (T, 3) the
+# shaker's position for the period after step k; then the logs (T, B, ...) and scratch.
+SceneParams = namedtuple("SceneParams", "fn m lay adr pen surf pen_geom surf_geom site mocap nq nbody ngeom hz mu vs2 r "
+                                        "shaker surface_origin surface_rot shaker_pos normal_force "
+                                        "pen_local qpos mocap_pos friction_force sc wrench")
+DATA, XPOS, XMAT, XIPOS, GEOM_XPOS, SITE_XPOS, XFRC, MOCAP_POS, QPOS = range(9)
+ADR_COLUMNS = 9
+
+
+def scene_addresses(ds) -> np.ndarray:
+    """(len(ds), ADR_COLUMNS) int64: each MjData and its arrays the scene recorder reads or writes."""
+    return np.array([[d._address, d.xpos.ctypes.data, d.xmat.ctypes.data, d.xipos.ctypes.data,
+                      d.geom_xpos.ctypes.data, d.site_xpos.ctypes.data, d.xfrc_applied.ctypes.data,
+                      d.mocap_pos.ctypes.data, d.qpos.ctypes.data] for d in ds],
+                    dtype=np.int64).reshape(len(ds), ADR_COLUMNS)
+
+
+@numba.njit(cache=True, nogil=True)
+def scene_record(p, k):
+    """After control step k, for each robot: the surface frame (origin o, rotation R), the pen's
+    centre in it R^T (x_site - o), the pen-surface normal force, the pen friction for the next
+    period (`pen_friction`, from that force), qpos, the shaker's position; then the shaker is
+    moved to shaker[k] for the next period."""
+    for b in range(p.adr.shape[0]):
+        a = p.adr[b]
+        nbody = p.nbody
+        xpos, xmat = C.f64(a[XPOS], 3 * nbody), C.f64(a[XMAT], 9 * nbody)
+        site = C.f64(a[SITE_XPOS] + 24 * p.site, 3)
+        mocap = C.f64(a[MOCAP_POS] + 24 * p.mocap, 3)
+        o, R = p.surface_origin[k, b], p.surface_rot[k, b]
+        for i in range(3):
+            for j in range(3):
+                R[i, j] = xmat[9 * p.surf + 3 * i + j]
+            o[i] = xpos[3 * p.surf + i] + R[i, 2] * p.hz
+        e0, e1, e2 = site[0] - o[0], site[1] - o[1], site[2] - o[2]
+        for i in range(3):
+            p.pen_local[k, b, i] = R[0, i] * e0 + R[1, i] * e1 + R[2, i] * e2
+        f_n = C.pair_normal_force(p.fn, p.m, a[DATA], p.lay, p.pen_geom, p.surf_geom, p.wrench)
+        p.normal_force[k, b] = f_n
+        pen_friction(p.fn, p.m, a[DATA], xpos, xmat, C.f64(a[XIPOS], 3 * nbody),
+                     C.f64(a[GEOM_XPOS], 3 * p.ngeom), C.f64(a[XFRC], 6 * nbody), p.pen, p.surf,
+                     p.pen_geom, p.mu, p.vs2, p.r, f_n, p.sc, p.friction_force[k, b])
+        qpos = C.f64(a[QPOS], p.nq)
+        for i in range(p.nq):
+            p.qpos[k, b, i] = qpos[i]
+        for i in range(3):
+            p.shaker_pos[k, b, i] = mocap[i]
+            p.mocap_pos[k, b, i] = mocap[i]
+            mocap[i] = p.shaker[k, i]
