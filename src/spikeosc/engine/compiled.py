@@ -17,7 +17,8 @@ bit on threads or on one (tests/test_engine.py).
 
 Each component of the episode gives this backend a named tuple (`compiled_params()`, or the
 neural controller's `network`, a `kernels.Network`), and the compiled loop picks the law for it
-by its class (`controller_torque`, `host_torque`, `record` below: one line per component kind).
+by its class (`controller_torque`, `host_torque`, `record`, `target_step` below: one line per
+component kind).
 The laws themselves are the ones the Python components call: `control.osc.task_force`,
 `tracking_force`, `analytical_torque`, `damping_torque`, `control.nullspace.posture_torque`, the
 network kernels, and the plant's `spikeosc.sim.physics`. So the two backends give the same numbers bit for bit
@@ -25,14 +26,16 @@ wherever the host kinematics agree (tests/test_engine.py).
 
 One control step k, for the B robots (the order of `run_loop`):
   1. screen the readings (`physics.screen_readings`); stop if one coordinate was unreadable for
-     more than MAX_FAULT_RUN steps in a row;
+     more than MAX_FAULT_RUN steps in a row; an online target's x_des and xdot_des per robot
+     from the plant's MjData (`target_step`: the drawing's `control.drawing.surface_targets`);
   2. per robot: host kinematics at the measured q (x, J, and Gamma_g or M where a component needs
      them), xdot = J qdot and f* (`control.osc.task_force`, TaskPD's law; with its Tracking
      terms `pd_force` unclipped, then `control.osc.tracking_force` on the robot's rows of the
      terms' state, State.x_prev, z, started), the controller's
      torque (timed), the host terms' torques added, the reference torque, the log (its true x,
      `Plant.site_x`, is read in step 4 from the first substep's forward pass, `x_in_step`);
-  3. the recorders; stop on a non-finite command;
+  3. the recorders (the spike raster; the drawing's scene recorder, which also sets the pen
+     friction and moves the shaker for the next period); stop on a non-finite command;
   4. per robot: the plant (delivered torque, asymmetric friction, MuJoCo substeps, sensing,
      sensor faults from the plant's own random stream, drawn up front in its order);
   5. the divergence guard on the new state (`sim.loop.DivergenceGuard`'s bounds); its reason
