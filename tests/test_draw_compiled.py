@@ -74,3 +74,30 @@ def test_cli_draw_runs_compiled(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["metrics"]["engine_backend"] == "compiled"
     assert "engine_python_because" not in doc["metrics"]
+
+
+def test_an_episode_longer_than_the_drawings_arrays_is_refused(tmp_path):
+    """The compiled laws index the target's path and the recorder's logs without bounds checks:
+    an episode past them is a clear error on either backend, not a read past their end."""
+    from spikeosc.control.drawing import make_shape
+    from spikeosc.control.osc import TaskPD
+    from spikeosc.control.trajectory import ik
+    from spikeosc.engine import Episode, run
+    from spikeosc.experiments.draw import SceneRecorder, SurfaceTarget
+    from spikeosc.robots.drawing_scene import SHAKER_BODY, SceneIds, scene_robot, write_scene
+    from spikeosc.sim.plant import Plant
+
+    cfg = DrawConfig(duration=0.35, approach_time=0.2, settle_time=0.1)
+    plant = Plant(scene_robot(write_scene(tmp_path / "scene.xml", cfg.scene)))
+    tracker = SurfaceTarget(cfg, make_shape("circle", cfg.size, cfg.speed), SceneIds.of(plant.model),
+                            cfg.scene.pen_radius, 1e-3, plant)
+    rest = plant.model.body(SHAKER_BODY).pos  # the shaker stays at rest
+    rec = SceneRecorder(plant, tracker, np.zeros((350, 3)), rest.copy())
+    rm = RobotModel.builtin(DRAW_ROBOT)
+    q0 = ik(plant.robot, cfg.scene.surface_top + tracker.local(0.0)[0], np.zeros(3))  # as run_draw
+    for backend, words in (("compiled", "covers 350 steps of 1 robots; the episode runs 400"),
+                           ("python", "350 steps of 1 robots; asked for step 350")):
+        ep = Episode(plant, AnalyticalController(rm), TaskPD(cfg.gains()), 0.4, q0,
+                     target_online=tracker, recorders=(rec,))
+        with pytest.raises(ValueError, match=words):
+            run(ep, backend=backend)

@@ -626,6 +626,23 @@ def slots(ctrl) -> tuple:
     return (ctrl,) + (Off(0),) * 5
 
 
+def recs_of(episode) -> tuple:
+    return tuple(recorder_params(r) for r in episode.recorders)
+
+
+def _check_rows(tg, recs, steps: int, B: int) -> None:
+    """The online target's and the scene recorders' arrays cover the episode (the compiled laws
+    index them without bounds checks): a clear error instead of a read or write past them."""
+    from spikeosc.control.drawing import SurfaceParams
+    from spikeosc.robots.drawing_scene import SceneParams
+
+    for what, p, rows in [("online target", tg, getattr(tg, "local", None))] + [
+            ("scene recorder", r, getattr(r, "shaker", None)) for r in recs]:
+        if isinstance(p, (SurfaceParams, SceneParams)) and (len(rows) < steps or len(p.adr) != B):
+            raise ValueError(f"the {what} covers {len(rows)} steps of {len(p.adr)} robots; the episode "
+                             f"runs {steps} steps of {B}")
+
+
 def _scratch(B: int, n: int, nv: int) -> Scratch:
     """Per-robot scratch for n coordinates on a model of nv dofs."""
     return Scratch(np.empty((B, 3, n)), np.zeros((B, n)), np.zeros((B, n, n)), np.empty((B, 3 * nv)),
@@ -712,6 +729,7 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
         if hasattr(c, "reset"):
             c.reset()
     tg = target_params(episode.target_online) if online else Off(0)
+    _check_rows(tg, recs_of(episode), steps, B)
     ctrl = controller_params(ctrl_obj)
     ref = controller_params(ref_obj, "reference") if ref_obj is not None else Off(0)
     terms = tuple(term_params(h) for h in episode.host)
@@ -780,7 +798,8 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     try:
         while k < steps:
             end = min(steps, (k // progress_every + 1) * progress_every)
-            k = run_chunk(k, end, parallel, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref, terms, recs, tg, lm, ls)
+            k = run_chunk(k, end, parallel, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref, terms, recs,
+                          tg, lm, ls)
             if st.stop[0] >= 0:
                 break
             if on_progress is not None and k % progress_every == 0:

@@ -151,6 +151,9 @@ class SurfaceTarget:
 
     def __call__(self, k: int, t: float, plant: Plant) -> tuple[np.ndarray, np.ndarray]:
         B = plant.batch
+        if not 0 <= k < len(self.path) or B != len(self.params.adr):
+            raise ValueError(f"the surface target has {len(self.path)} steps of {len(self.params.adr)} "
+                             f"robots; asked for step {k} of {B}")
         x, v = np.empty((B, 3)), np.empty((B, 3))
         surface_targets(self.params, k, x, v)
         return x, v
@@ -189,6 +192,8 @@ class SceneRecorder:
             np.zeros((4, 6)), np.zeros(6))
 
     def __call__(self, k: int) -> None:
+        if not 0 <= k < len(self.disp):
+            raise ValueError(f"the scene recorder has {len(self.disp)} steps; asked to record step {k}")
         scene_record(self.params, k)
 
     def compiled_params(self) -> SceneParams:

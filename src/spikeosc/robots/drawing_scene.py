@@ -264,8 +264,8 @@ class PenFriction:
 # ngeom; hz (m,
 # the surface's half-thickness), mu, vs2 (slip speed squared), r (pen radius); shaker (T, 3) the
 # shaker's position for the period after step k; then the logs (T, B, ...) and scratch.
-SceneParams = namedtuple("SceneParams", "fn m lay adr pen surf pen_geom surf_geom site mocap nq nbody ngeom hz mu vs2 r "
-                                        "shaker surface_origin surface_rot shaker_pos normal_force "
+SceneParams = namedtuple("SceneParams", "fn m lay adr pen surf pen_geom surf_geom site mocap nq nbody ngeom "
+                                        "hz mu vs2 r shaker surface_origin surface_rot shaker_pos normal_force "
                                         "pen_local qpos mocap_pos friction_force sc wrench")
 DATA, XPOS, XMAT, XIPOS, GEOM_XPOS, SITE_XPOS, XFRC, MOCAP_POS, QPOS = range(9)
 ADR_COLUMNS = 9
