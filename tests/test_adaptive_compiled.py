@@ -15,7 +15,7 @@ import pytest
 
 from spikeosc import engine
 from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
-from spikeosc.engine import Episode, NotCompiled
+from spikeosc.engine import Episode
 from spikeosc.nef.neurons import NeurogridQIF
 from spikeosc.robots.model import RobotModel
 from spikeosc.robots.profile import robot_profile
@@ -139,13 +139,18 @@ def test_pool_robots_on_threads_equal_one_thread(neurobot):
     _assert_same_terms(ta, tb)
 
 
-def test_pool_with_a_pose_task_stays_on_python(neurobot):
-    """J^T f* of a 6-D f* needs the pose Jacobian, which the compiled host does not compute."""
+def test_pool_with_the_fr3_pose_task_backends_equal():
+    """J^T f* of a 6-D f*: the training signal with the pose Jacobian (linear rows, then angular),
+    which the compiled host computes for the pose task as RobotModel.pose_terms does."""
+    from test_pose_compiled import FR3, _pose_episode
 
-    class Pose6(TaskPD):
-        dim = 6
-
-    ep = _episode(neurobot, _term(neurobot, CONFIGS["qif"]), pd=Pose6(Gains()))
-    assert engine.backend_for(ep)[0] == "python"
-    with pytest.raises(NotCompiled, match="AdaptiveTerm learns from J\\^T f\\*"):
-        engine.run(ep, backend="compiled")
+    runs = []
+    for backend in ("python", "compiled"):
+        term = _term(FR3, CONFIGS["qif"], B=1)
+        ep = _pose_episode(host=False, duration=0.15)
+        ep.host = (term,)
+        runs.append((engine.run(ep, backend=backend), term))
+    (a, ta), (b, tb) = runs
+    _assert_same_logs(a, b, extra=("tau_ctrl", "orientation_error"))
+    _assert_same_terms(ta, tb)
+    assert a["f"].shape[-1] == 6 and np.abs(ta.decoders).max() > 0

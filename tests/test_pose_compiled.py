@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from spikeosc import engine
 from spikeosc.control.nullspace import PostureTask
 from spikeosc.control.osc import AnalyticalController, PosePD, TaskDamping, Tracking, orientation_error
-from spikeosc.engine import Episode, NotCompiled
+from spikeosc.engine import Episode
 from spikeosc.nef.neurons import NeurogridQIF
 from spikeosc.robots.model import RobotModel
 from spikeosc.robots.profile import robot_profile
@@ -157,12 +157,14 @@ def test_fr3_pose_on_threads_gives_the_serial_run():
     assert not np.array_equal(a["q"][:, 0], a["q"][:, 1])  # the robots differ
 
 
-def test_the_pose_tasks_inertia_law_falls_back_saying_why():
-    ep = _pose_episode(BOTH, law="inertia", duration=0.01)
-    backend, why = engine.backend_for(ep)
-    assert backend == "python" and "inertia law of the pose task is not compiled" in why
-    with pytest.raises(NotCompiled, match="inertia law"):
-        engine.run(ep, backend="compiled")
+def test_fr3_pose_inertia_law_backends_equal():
+    """The pose task's inertia law (J^T Lambda S^-1 f* + G with the 6-D Lambda: `inertia_torque`)."""
+    mk = lambda: _pose_episode(law="inertia", duration=0.15)  # noqa: E731
+    assert engine.backend_for(mk()) == ("compiled", "")
+    (a, ea), (b, eb) = _both(mk)
+    _assert_same_logs(a, b, extra=("tau_ref", "tau_ctrl", "orientation_error"))
+    _assert_same_pd(ea.pd, eb.pd)
+    assert np.abs(a["tau_ctrl"] - a["tau_ref"]).max() > 1e-3  # the law is not the reference's jt
 
 
 def test_a_position_controller_under_the_pose_pd_is_refused():

@@ -784,31 +784,23 @@ class AnalyticalController:
                                    fb, out[b])
                 continue
             G = self.robot.task_terms(q[b])[2]
+            J = task_jacobian(self.robot, q[b], self.task)
             if self.law == "jt":
-                analytical_torque(task_jacobian(self.robot, q[b], self.task), G,
-                                  np.ascontiguousarray(f[b]), out[b])
+                analytical_torque(J, G, np.ascontiguousarray(f[b]), out[b])
             else:
-                out[b] = inertia_map(self.robot, q[b], self.task, self.scale) @ f[b] + G
+                inertia_torque(np.ascontiguousarray(J), np.ascontiguousarray(self.robot.mass_matrix(q[b])), G,
+                               self.scale, np.ascontiguousarray(f[b]), out[b])
         return out
 
     def reset(self) -> None:
         pass
 
-    def compiled_params(self) -> AnalyticalParams | None:
+    def compiled_params(self) -> AnalyticalParams:
         """This controller for the engine's compiled backend: its laws need only the host's J (of
         the episode's task, 3 x n or 6 x n), G (and for the inertia law M) at the measured state,
-        which the backend computes. None (the Python backend) for the pose task's inertia law,
-        which is not compiled (`not_compiled` says so)."""
-        if self.not_compiled:
-            return None
+        which the backend computes."""
         inertia = self.law == "inertia"
         return AnalyticalParams(True, inertia, self.scale if inertia else np.ones(self.dim))
-
-    @property
-    def not_compiled(self) -> str:
-        """Why `compiled_params` is None ("" where it is not), for the engine's NotCompiled."""
-        return "the inertia law of the pose task is not compiled" if (
-            self.law == "inertia" and self.task == "pose") else ""
 
 
 def task_inertia_range(robot: RobotModel, joint_limit: float, n: int = 2000, seed: int = 0) -> tuple[float, float]:

@@ -540,9 +540,7 @@ def controller_params(ctrl, what: str = "controller"):
         p = fn()
         if isinstance(p, AnalyticalParams):
             return p
-    why = getattr(ctrl, "not_compiled", "")
-    raise NotCompiled(f"the {what} {type(ctrl).__name__} has no compiled implementation"
-                      + (f" ({why})" if why else ""))
+    raise NotCompiled(f"the {what} {type(ctrl).__name__} has no compiled implementation")
 
 
 def term_params(term):
@@ -596,9 +594,7 @@ def check(episode) -> None:
             raise NotCompiled("a neural reference controller has no compiled implementation")
     law_robot(episode)
     for term in episode.host:
-        if isinstance(term_params(term), AdaptiveParams) and getattr(episode.pd, "dim", 3) != 3:
-            raise NotCompiled(f"the host term {type(term).__name__} learns from J^T f*, and the compiled "
-                              "backend's host J is the 3-D position task's (a 6-D pose f* runs on Python)")
+        term_params(term)
     if len(episode.host) > MAX_TERMS:
         raise NotCompiled(f"{len(episode.host)} host terms; the compiled backend takes at most {MAX_TERMS}")
     for rec in episode.recorders:

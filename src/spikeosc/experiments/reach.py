@@ -82,9 +82,8 @@ def run_reach(
     where the damping is computed, in place of those three arguments (and the orientation gains).
     `host` adds host terms of the caller's (an adaptive pool, `spikeosc.runtime.adaptive.
     AdaptiveTerm`) after those. The episode runs on the engine (`spikeosc.engine.run`): compiled
-    unless a component has no compiled form (an on_step hook, a Nengo controller, the pose
-    task's inertia law, an adaptive pool with the pose task), which `log["python_because"]`
-    names.
+    unless a component has no compiled form (an on_step hook, a Nengo controller), which
+    `log["python_because"]` names.
 
     task "pose": the end effector also holds the orientation it has at the start pose (the
     nominal posture) through every reach (control.osc.PosePD, a 6-D f*), and its goals are drawn
