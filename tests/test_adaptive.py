@@ -19,12 +19,13 @@ from spikeosc.nef.compiled import CompiledController, CompiledFileError
 from spikeosc.robots.profile import robot_profile
 from spikeosc.runtime.adaptive import AdaptiveConfig, AdaptiveTerm, draw_pool, input_box, make_adaptive_term
 from spikeosc.sim.plant import Plant, PlantConfig
+from conftest import COLD_COMPILE_S
 
 SMALL = NeuralOptions(neurons=48, neuron="lif", encoders="random", tuning="analytic")
 SCRIPT = Path(sys.executable).with_name("spikeosc")
 
 
-def spikeosc(*args, timeout=300):
+def spikeosc(*args, timeout=COLD_COMPILE_S):
     cmd = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "spikeosc.cli"]
     return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=timeout)
 

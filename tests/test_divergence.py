@@ -14,13 +14,14 @@ from spikeosc.experiments.io import to_json
 from spikeosc.experiments.reach import run_reach
 from spikeosc.sim.loop import MAX_FAULT_RUN
 from spikeosc.sim.plant import PlantConfig
+from conftest import COLD_COMPILE_S
 
 SCRIPT = Path(sys.executable).with_name("spikeosc")
 
 
 def spikeosc(*args):
     cmd = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "spikeosc"]
-    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=300)
+    return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=COLD_COMPILE_S)
 
 
 def test_all_readings_lost_stops_within_the_bound(tmp_path):

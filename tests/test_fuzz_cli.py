@@ -23,6 +23,7 @@ from typing import Callable
 
 import numpy as np
 import pytest
+from conftest import COLD_COMPILE_S
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 ENV = {**os.environ, "PYTHONPATH": f"{SRC}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
@@ -331,7 +332,8 @@ def test_strict_json_and_a_clean_folder_after_a_real_run(tmp_path):
     for name in (".metrics.json.ab12cd34.json", ".drawing.png.zz_9yy8x.png", ".probe-q1w2e3r4"):
         (out / name).write_bytes(b"half")
     (out / "controller.npz").write_bytes(b"an earlier neural run's")
-    r = run(["draw", "--controller", "analytical", "--duration", "2", "--json", "--out", str(out)], tmp_path)
+    r = run(["draw", "--controller", "analytical", "--duration", "2", "--json", "--out", str(out)], tmp_path,
+            timeout=COLD_COMPILE_S)
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr
     doc = strict_json(r.stdout)

@@ -25,11 +25,12 @@ from spikeosc.nef import compile_controller
 from spikeosc.robots.model import RobotModel
 from spikeosc.robots.profile import robot_profile
 from spikeosc.runtime.controller import NeuralController
+from conftest import COLD_COMPILE_S
 
 SCRIPT = Path(sys.executable).with_name("spikeosc")
 
 
-def spikeosc(*args, timeout=300):
+def spikeosc(*args, timeout=COLD_COMPILE_S):
     cmd = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", "spikeosc.cli"]
     return subprocess.run(cmd + [str(a) for a in args], capture_output=True, text=True, timeout=timeout)
 

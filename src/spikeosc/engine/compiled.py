@@ -477,8 +477,8 @@ def _state_bad(mj, guard, st, x_des_k):
     return False
 
 
-@numba.njit(cache=True, nogil=True)
-def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref, t, recs, tg, lm, ls):
+@numba.njit(inline="always")
+def _chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref, t, recs, tg, lm, ls):
     """Control steps k_begin..k_end-1 of the episode; returns the next step to run (k_end, or
     the step after a stop, with State.stop filled). c: the controller's six slots, t: the host
     terms' MAX_TERMS slots, tg: the online target (or Off); lm, ls: the analytical laws' own robot
@@ -522,6 +522,22 @@ def run_chunk(k_begin, k_end, parallel, mj, pl, task, guard, st, log, sc, c, ref
             st.stop[0], st.stop[1], st.stop[2], st.stop[3] = k + 1, BAD_STATE, -1, -1
             return k + 1
     return k_end
+
+
+# The two entry points: `_chunk` inlined with `parallel` a constant, so each compiles only its own
+# path of steps 2 and 4 (Numba prunes the other branch before typing it). A one-thread episode
+# then never compiles the parfors, which were ~half of a cold compile (Neurobot analytical, cold
+# cache, load ~2: 99 s with both paths in one function, 54 s with the serial path alone).
+@numba.njit(cache=True, nogil=True)
+def run_chunk(k_begin, k_end, mj, pl, task, guard, st, log, sc, c, ref, t, recs, tg, lm, ls):
+    """`_chunk` with the robots on one thread."""
+    return _chunk(k_begin, k_end, False, mj, pl, task, guard, st, log, sc, c, ref, t, recs, tg, lm, ls)
+
+
+@numba.njit(cache=True, nogil=True)
+def run_chunk_threads(k_begin, k_end, mj, pl, task, guard, st, log, sc, c, ref, t, recs, tg, lm, ls):
+    """`_chunk` with steps 2 and 4 as parfors over the robots."""
+    return _chunk(k_begin, k_end, True, mj, pl, task, guard, st, log, sc, c, ref, t, recs, tg, lm, ls)
 
 
 # ------------------------------------------------------------------ Python side
@@ -835,7 +851,7 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     try:
         while k < steps:
             end = min(steps, (k // progress_every + 1) * progress_every)
-            k = run_chunk(k, end, parallel, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref, terms, recs,
+            k = (run_chunk_threads if parallel else run_chunk)(k, end, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref, terms, recs,
                           tg, lm, ls)
             if st.stop[0] >= 0:
                 break
