@@ -47,6 +47,7 @@ One control step k, for the B robots (the order of `run_loop`):
 
 from __future__ import annotations
 
+import functools
 from collections import namedtuple
 
 import mujoco
@@ -596,8 +597,9 @@ def target_params(target):
     return p
 
 
-def check(episode) -> None:
-    """Raise NotCompiled naming the first component of `episode` this backend cannot run."""
+def check(episode):
+    """Raise NotCompiled naming the first component of `episode` this backend cannot run;
+    returns `law_robot(episode)`."""
     if episode.hooks:
         raise NotCompiled("the episode has on_step hooks (Python callables)")
     if episode.target_online is not None:
@@ -608,7 +610,7 @@ def check(episode) -> None:
         ref = controller_params(episode.reference, "reference")
         if not isinstance(ref, AnalyticalParams):
             raise NotCompiled("a neural reference controller has no compiled implementation")
-    law_robot(episode)
+    law = law_robot(episode)
     for term in episode.host:
         term_params(term)
     if len(episode.host) > MAX_TERMS:
@@ -616,6 +618,7 @@ def check(episode) -> None:
     for rec in episode.recorders:
         if isinstance(recorder_params(rec), RasterParams) and not isinstance(ctrl, kernels.Network):
             raise NotCompiled("a spike raster needs a neural controller")
+    return law
 
 
 _HOST_POOL: dict = {}  # id(mjModel) -> (mjModel, [MjData, ...]) idle host scratch
@@ -648,7 +651,13 @@ def exact_map(Ainv: np.ndarray) -> bool:
     its operand (entries in {-1, 0, 1}, at most two nonzero per row and per column: joint-angle
     coordinates, differential couplings): then any order of the sum, with or without FMA, gives
     the same bits, and the loop skips BLAS's call overhead."""
-    A = np.asarray(Ainv, dtype=float)
+    A = np.ascontiguousarray(Ainv, dtype=float)
+    return _exact_map(A.tobytes(), A.shape)
+
+
+@functools.lru_cache(maxsize=64)  # asked per run, of the few maps a process meets
+def _exact_map(data: bytes, shape: tuple) -> bool:
+    A = np.frombuffer(data).reshape(shape)
     nz = A != 0.0
     return bool(((A == 1.0) | (A == -1.0) | ~nz).all() and nz.sum(axis=0).max(initial=0) <= 2
                 and nz.sum(axis=1).max(initial=0) <= 2)
@@ -737,8 +746,7 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     for bit either way (every robot's arithmetic and random streams are its own)."""
     from spikeosc.sim.loop import MAX_FAULT_RUN, DivergenceGuard, blind_reason, finish_log
 
-    check(episode)
-    law = law_robot(episode)  # the analytical laws' own robot model, where it is not the plant's
+    law = check(episode)  # the analytical laws' own robot model, where it is not the plant's
     plant, pd, robot, cfg = episode.plant, episode.pd, episode.plant.robot, episode.plant.config
     ctrl_obj, ref_obj = episode.controller, episode.reference
     dt = cfg.control_period
@@ -751,7 +759,8 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
         if abs(ctrl_obj.control_period - dt) > 1e-12:
             raise ValueError(f"controller control period {ctrl_obj.control_period} != plant's {dt}")
     t = np.arange(steps) * dt
-    dim = int(pd_params(pd).dim)  # the task's: f* (B, dim), J dim x n (3, or 6 for the pose)
+    pp = pd_params(pd)
+    dim = int(pp.dim)  # the task's: f* (B, dim), J dim x n (3, or 6 for the pose)
     for c in (ctrl_obj, ref_obj):  # the compiled loop writes f* of dim into each: refuse a mismatch
         takes = (sum(1 for s in c.inputs if s.startswith("f")) if hasattr(c, "inputs")
                  else getattr(c, "dim", dim)) if c is not None else dim
@@ -780,12 +789,13 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
         if hasattr(c, "reset"):
             c.reset()
     tg = target_params(episode.target_online) if online else Off(0)
-    _check_rows(tg, recs_of(episode), steps, B)
+    recs = recs_of(episode)
+    _check_rows(tg, recs, steps, B)
+    recs = recs or (Off(0),)
     ctrl = controller_params(ctrl_obj)
     ref = controller_params(ref_obj, "reference") if ref_obj is not None else Off(0)
     terms = tuple(term_params(h) for h in episode.host)
     terms = terms + (Off(0),) * (MAX_TERMS - len(terms))
-    recs = tuple(recorder_params(r) for r in episode.recorders) or (Off(0),)
     # 2. the episode's groups
     m = plant.model
     want_m = any(isinstance(p, PostureParams) for p in terms) or any(
@@ -818,7 +828,6 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
                      float(cfg.friction_v_scale), bool(cfg.quantize_on), float(plant.encoder_resolution),
                      bool(cfg.velocity_filter_tau > 0), float(plant.velocity_alpha), float(dt),
                      bool(fault_on), fault_u)
-    pp = pd_params(pd)
     task = Task(np.ascontiguousarray(pp.kp, dtype=float), np.ascontiguousarray(pp.kv, dtype=float),
                 float(pp.force_limit), x_des, int(getattr(ctrl_obj, "n_sub", 1)),
                 int(ctrl_obj.transport_step) if neural else 0, bool(episode.host), ref_obj is not None,

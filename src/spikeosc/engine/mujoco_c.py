@@ -20,6 +20,7 @@ import ctypes
 import ctypes.util
 import glob
 import os
+import weakref
 from collections import namedtuple
 
 import mujoco
@@ -58,16 +59,27 @@ CLOCK_MONOTONIC = 1  # Linux and macOS
 QPOS, QVEL, CTRL, QFRC, XPOS, WARN_BADQACC, DATA, XMAT = range(8)
 
 
+# An MjData's arrays live in the buffers MuJoCo allocated with it (mj_resetData and stepping
+# write into them, nothing moves them), so each one's address row is read once: the bindings'
+# attribute reads cost ~20 us a row, ~1 % of a 2 s Neurobot episode's compiled run.
+_ROWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _row(d) -> list[int]:
+    row = _ROWS.get(d)
+    if row is None:
+        number = d.warning.number  # a view into mjData (checked: its address is stable)
+        w = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        row = _ROWS[d] = [d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data,
+                          d.qfrc_applied.ctypes.data, d.site_xpos.ctypes.data,
+                          number.ctypes.data + w * number.strides[0], d._address,
+                          d.site_xmat.ctypes.data]
+    return row
+
+
 def addresses(ds) -> np.ndarray:
     """(len(ds), 8) int64 addresses of each MjData's arrays the compiled code reads or writes."""
-    w = int(mujoco.mjtWarning.mjWARN_BADQACC)
-    rows = []
-    for d in ds:
-        number = d.warning.number  # a view into mjData (checked: its address is stable)
-        rows.append([d.qpos.ctypes.data, d.qvel.ctypes.data, d.ctrl.ctypes.data,
-                     d.qfrc_applied.ctypes.data, d.site_xpos.ctypes.data,
-                     number.ctypes.data + w * number.strides[0], d._address, d.site_xmat.ctypes.data])
-    return np.array(rows, dtype=np.int64).reshape(len(rows), 8)
+    return np.array([_row(d) for d in ds], dtype=np.int64).reshape(len(ds), 8)
 
 
 @intrinsic

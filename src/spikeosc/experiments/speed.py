@@ -107,13 +107,19 @@ def _med(xs):
 
 
 # ------------------------------------------------------------------ 1. network alone
+def _network_inputs(B):
+    """The held inputs (q, f), each (B, 3), every network-alone run gets: the firing, and so the
+    cost of a step, depends on them."""
+    rng = np.random.default_rng(1)
+    return rng.uniform(-0.4, 0.4, (B, 3)), rng.uniform(-4, 4, (B, 3))
+
+
 def _ours_network(compiled, dt, decode, B=1, precision="exact"):
     from spikeosc.runtime import NeuralController
 
     ctrl = NeuralController(compiled, batch=B, dt=dt, control_period=1e-3, decode=decode, seed=0,
                             precision=precision)
-    rng = np.random.default_rng(1)
-    q, f = rng.uniform(-0.4, 0.4, (B, 3)), rng.uniform(-4, 4, (B, 3))
+    q, f = _network_inputs(B)
     for _ in range(50):
         ctrl(q, f)
 
@@ -129,13 +135,14 @@ def _ours_network(compiled, dt, decode, B=1, precision="exact"):
 
 def _ours_in_numba(compiled, dt, decode, precision="exact"):
     """Control periods looped inside Numba: no Python call per step, as Brian2's standalone
-    main loop and the compiled closed loop run (the per-call cost is the difference)."""
+    main loop and the compiled closed loop run (the per-call cost is the difference: same
+    network, same inputs)."""
     import numba
 
     from spikeosc.runtime import kernels
 
     _, ctrl = _ours_network(compiled, dt, decode, precision=precision)
-    q, f = np.full((1, 3), 0.1), np.full((1, 3), 1.0)
+    q, f = _network_inputs(1)
 
     @numba.njit
     def periods(net, q, f, n):
