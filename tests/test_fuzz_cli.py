@@ -204,6 +204,8 @@ CASES = [
     Case("bench-brian2-foo", ["bench", "--brian2", "foo", "--out", "{out}"], 2, "--brian2 'foo'", "range"),
     Case("bench-brian2-no-venv", ["bench", "--brian2", "numpy", "--out", "{out}"], 2, "--setup-peers", "range"),
     Case("bench-only", ["bench", "--only", "gpu", "--out", "{out}"], 2, "--only 'gpu'", "range"),
+    Case("bench-only-list", ["bench", "--only", "build,gpu", "--out", "{out}"], 2, "--only 'gpu'", "range"),
+    Case("bench-only-empty", ["bench", "--only", ",", "--out", "{out}"], 2, "--only ''", "range"),
     Case("reach-reaches-huge", ["reach", "--reaches", "1000000", "--out", "{out}"], 2, "1000", "range",
          ),
     Case("build-joint-range-0", ["build", "--joint-range", "0", "--out", "{out}/c.npz"], 2, "--joint-range",

@@ -71,7 +71,8 @@ def _tables(res) -> list[Table]:
 
 @app.command()
 def bench(
-    only: list[str] = typer.Option(None, "--only", help=f"sections to run: {', '.join(SECTIONS)} (default all)"),
+    only: list[str] = typer.Option(None, "--only", help=f"sections to run: {', '.join(SECTIONS)}; comma-separated "
+                                                        "or repeated (default all)"),
     quick: bool = typer.Option(False, help="fewer repeats and shorter runs"),
     brian2: str = typer.Option(None, help=f"Brian2 modes ({', '.join(BRIAN2_MODES)}), comma-separated; '' for "
                                           "none (default: numpy,cpp_standalone if .venv-brian2 exists, else none); "
@@ -85,10 +86,10 @@ def bench(
     from spikeosc.cli import RunFailed, UserError
     from spikeosc.experiments.io import OutputError, ensure_writable_dir, output_lock, write_json
 
-    sections = list(only) if only else list(SECTIONS)
+    sections = [s.strip() for o in only for s in o.split(",") if s.strip()] if only else list(SECTIONS)
     bad = [s for s in sections if s not in SECTIONS]
-    if bad:
-        raise UserError(f"--only {bad[0]!r}; expected one of {', '.join(SECTIONS)}")
+    if bad or not sections:
+        raise UserError(f"--only {(bad or [''])[0]!r}; expected one of {', '.join(SECTIONS)}")
     explicit = brian2 is not None
     if brian2 is None:
         brian2 = "numpy,cpp_standalone" if ((BRIAN2_VENV / "bin" / "python").exists() or setup_peers) else ""
