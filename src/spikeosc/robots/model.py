@@ -453,11 +453,19 @@ class RobotModel:
         return self._per_coordinate("dof_armature", "tendon_armature")
 
     def joint_ranges(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi), each (n,), in q coordinates; -inf/+inf where unlimited.
+        """(lo, hi), each (n,), in q coordinates; -inf/+inf where unlimited (copies: the caller
+        may change them).
 
         A coordinate that is a sum of joints (a fixed tendon) gets the interval sum of its joints'
-        ranges, narrowed by the tendon's own range where it has one.
+        ranges, narrowed by the tendon's own range where it has one. Read from the model once
+        (every engine run's divergence guard asks; ~30 us a time): the ranges are part of the
+        robot's definition, not changed after it is built.
         """
+        if getattr(self, "_ranges", None) is None:
+            self._ranges = self._read_joint_ranges()
+        return self._ranges[0].copy(), self._ranges[1].copy()
+
+    def _read_joint_ranges(self) -> tuple[np.ndarray, np.ndarray]:
         m = self.model
         jlo = np.where(m.jnt_limited[self.joint_ids], m.jnt_range[self.joint_ids, 0], -np.inf)
         jhi = np.where(m.jnt_limited[self.joint_ids], m.jnt_range[self.joint_ids, 1], np.inf)
