@@ -229,6 +229,8 @@ def test_physics_vs_loop_times_both_sides(neurobot):
     # the loop steps the same physics and more, and it is not slower than the Python loop's
     # ~100 us per step of host overhead (a 2-core machine under load gives noisy medians)
     assert 1.0 < r["ratio"] < 20.0
+    # a two-step episode: the run's setup, part of every loop's wall
+    assert 0.0 < r["setup_s"] < r["loop_s"]
 
 
 def _parallel_vs_serial(make_episode):

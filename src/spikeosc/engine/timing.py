@@ -12,7 +12,9 @@
      call (`replay`): no host kinematics, controller, motor model, friction term, sensing or
      log. The episode is everything: host kinematics, f*, Gamma = J^T f* + Gamma_g, the plant's
      motor response, friction and sensing, the guard, the log;
-  4. returns the medians and loop / physics (issue 13's target: <= 1.3).
+  4. returns the medians and loop / physics (issue 13's target: <= 1.3), and the median wall of
+     a two-step episode (`setup_s`: the run's fixed cost, the setup before and after its steps,
+     which the loop's time includes).
 Alternating the two keeps a loaded machine's slow spells from landing on one side only.
 """
 
@@ -48,8 +50,8 @@ def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int =
     """Median wall time of MuJoCo alone and of the compiled analytical loop for sim_s seconds of
     one robot holding its profile's home posture with its profile's gains, host terms (posture
     task, damping on the host) and plant (`plant_config` overrides the plant);
-    {"physics_s", "loop_s", "ratio", "ratio_of_minima", "sim_s", "repeats", "substeps",
-    "backend"}."""
+    {"physics_s", "loop_s", "ratio", "ratio_of_minima", "setup_s", "sim_s", "repeats",
+    "substeps", "backend"}."""
     from dataclasses import replace
 
     from spikeosc.control.nullspace import PostureTask
@@ -94,24 +96,26 @@ def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int =
                int(m.nv), act, gear, dof_adr, AT, tau, int(plant.substeps))
         return time.perf_counter() - t0
 
-    def loop() -> float:
-        ep = episode(sim_s)
+    def loop(duration=sim_s) -> float:
+        ep = episode(duration)
         t0 = time.perf_counter()
         log = run(ep, backend="compiled", progress_every=max(steps, 1))
         wall = time.perf_counter() - t0
         if "stop_reason" in log:
             raise RuntimeError(f"the timing episode stopped: {log['stop_reason']}")
-        tau[:] = log["tau"][:, 0]  # what physics alone replays
+        if duration == sim_s:
+            tau[:] = log["tau"][:, 0]  # what physics alone replays
         return wall
 
     loop()  # compile (or load from the disk cache); its torques are the replay's
     physics()
-    phys, lp = [], []
+    phys, lp, setup = [], [], []
     for _ in range(int(repeats)):
         phys.append(physics())
         lp.append(loop())
+        setup.append(loop(2 * cfg.control_period))  # two steps: the run's fixed cost, for the reader
     p, l = float(np.median(phys)), float(np.median(lp))
     # the fastest of each side too: on a loaded machine the minimum is the least disturbed run
     return {"physics_s": p, "loop_s": l, "ratio": l / p, "ratio_of_minima": min(lp) / min(phys),
-            "sim_s": float(sim_s),
+            "setup_s": float(np.median(setup)), "sim_s": float(sim_s),
             "repeats": int(repeats), "substeps": int(substeps), "backend": "compiled"}

@@ -381,9 +381,10 @@ def bench_loop(quick, log, cache):
     pv = physics_vs_loop(robot, sim_s=1.0 if quick else 2.0, repeats=R)
     rows.append({"loop": "engine (compiled) / MuJoCo alone", "controller": "analytical", "B": 1,
                  "physics_only_ratio": pv["ratio"], "ratio_of_minima": pv["ratio_of_minima"],
-                 "physics_s": pv["physics_s"], "loop_s": pv["loop_s"],
+                 "physics_s": pv["physics_s"], "loop_s": pv["loop_s"], "setup_s": pv["setup_s"],
                  "real_time_factor": pv["sim_s"] / pv["loop_s"]})
-    log(f"  loop / physics alone: {pv['ratio']:.2f} (median of {R})")
+    log(f"  loop / physics alone: {pv['ratio']:.2f} (median of {R}; loop {pv['loop_s'] * 1e3:.1f} ms, of it "
+        f"~{pv['setup_s'] * 1e3:.2f} ms the run's setup: a two-step episode's wall)")
     for row in rows:
         if "us_per_robot_step" in row and "threads" not in row:
             # robots one core keeps in real time, and two if the second core were free
