@@ -10,6 +10,7 @@ sensor faults, so a drift in any of them shows.
 
 from dataclasses import replace
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -326,3 +327,24 @@ def test_rk4_plant_gives_x_from_its_own_kinematics_pass(neurobot):
     assert not x_in_step(episode().plant.model) and x_in_step(Plant(neurobot).model)
     (a, _), (b, _) = _both(episode)
     _assert_same_logs(a, b, extra=("tau_ref",))
+
+
+def test_compiled_run_turns_mujocos_profiling_timers_off_and_back_on(neurobot):
+    """The compiled loop runs MuJoCo without its profiling timers (mjcb_time NULL: mj_step still
+    counts its calls in mjData.timer but adds no time) and restores the bindings' clock after."""
+    from spikeosc.engine import mujoco_c as C
+
+    assert C.timers_on()  # the bindings' default
+    plant = Plant(neurobot)
+    x0 = neurobot.fk(np.zeros(3))
+    ep = Episode(plant, AnalyticalController(neurobot), TaskPD(Gains()), 0.05, np.zeros(3),
+                 target=lambda t: np.broadcast_to(x0, (len(t), 3)))
+    def timer():
+        t = plant.data[0].timer[mujoco.mjtTimer.mjTIMER_STEP]
+        return int(t.number), float(t.duration)
+
+    engine.run(ep, backend="compiled")  # (its plant reset zeroes the timers)
+    assert timer() == (50 * plant.substeps, 0.0)
+    assert C.timers_on()
+    mujoco.mj_step(plant.model, plant.data[0])  # the bindings' own call: timed again
+    assert timer()[0] == 50 * plant.substeps + 1 and timer()[1] > 0.0

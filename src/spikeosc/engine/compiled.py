@@ -860,8 +860,9 @@ def run(episode, on_progress=None, progress_every: int = 500, parallel: bool | N
     try:
         while k < steps:
             end = min(steps, (k // progress_every + 1) * progress_every)
-            k = (run_chunk_threads if parallel else run_chunk)(k, end, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref, terms, recs,
-                          tg, lm, ls)
+            with C.timers_off():  # MuJoCo's profiling timers, a third of a small arm's mj_step
+                k = (run_chunk_threads if parallel else run_chunk)(k, end, mj, pl, task, guard, st, lg, sc, slots(ctrl), ref,
+                                                                   terms, recs, tg, lm, ls)
             if st.stop[0] >= 0:
                 break
             if on_progress is not None and k % progress_every == 0:

@@ -12,14 +12,18 @@ the structs' memory at offsets computed at run time from the bindings' own decla
 (`mujoco.introspect`) and checked against the bindings' values on a model with a contact
 (`contact_layout`): another MuJoCo's layout gives other offsets, or a loud error, never a
 silent misread.
+
+`timers_off()`: MuJoCo's profiling timers off while the compiled loop runs (see there).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import glob
 import os
+import threading
 import weakref
 from collections import namedtuple
 
@@ -43,6 +47,42 @@ def _libmujoco() -> ctypes.CDLL:
 
 _lib = _libmujoco()
 _libc = ctypes.CDLL(ctypes.util.find_library("c") or None)
+
+# MuJoCo's profiling timers: mj_step and the stages inside it read a clock through the global
+# callback mjcb_time, which the Python bindings set, to fill mjData.timer. For a small arm the
+# reads are a large part of a step: Neurobot's 2 s of physics alone (4000 mj_step, compiled
+# replay) took 10.1 ms with them and 6.3 ms without (2026-12-21, load 2). Nothing in spikeosc
+# reads mjData.timer, so the compiled loop runs with the callback NULL (mj_step then adds 0 to
+# each timer's duration and still counts its calls) and puts it back afterwards.
+_MJCB_TIME = ctypes.c_void_p.in_dll(_lib, "mjcb_time")
+_TIMERS_LOCK = threading.Lock()
+_timers_off_depth = 0
+_timers_saved = None
+
+
+@contextlib.contextmanager
+def timers_off():
+    """MuJoCo's profiling timers off (mjcb_time NULL) inside the block, the callback restored
+    when the last such block in the process ends. Process-wide: MuJoCo run elsewhere in the
+    process meanwhile (another thread) gets no timings either."""
+    global _timers_off_depth, _timers_saved
+    with _TIMERS_LOCK:
+        if _timers_off_depth == 0:
+            _timers_saved = _MJCB_TIME.value
+            _MJCB_TIME.value = None
+        _timers_off_depth += 1
+    try:
+        yield
+    finally:
+        with _TIMERS_LOCK:
+            _timers_off_depth -= 1
+            if _timers_off_depth == 0:
+                _MJCB_TIME.value = _timers_saved
+
+
+def timers_on() -> bool:
+    """Whether MuJoCo's profiling timers run now (mjcb_time set)."""
+    return _MJCB_TIME.value is not None
 
 
 def _addr(lib, name: str) -> int:

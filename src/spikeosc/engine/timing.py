@@ -10,7 +10,9 @@
      same states, joint limits and constraints as in the loop) from the same start: per control
      step the command into ctrl (or qfrc_applied), then the substeps of mj_step, in one compiled
      call (`replay`): no host kinematics, controller, motor model, friction term, sensing or
-     log. The episode is everything: host kinematics, f*, Gamma = J^T f* + Gamma_g, the plant's
+     log. Both sides run MuJoCo with its profiling timers off, as the engine's compiled loop
+     does (`mujoco_c.timers_off`; until 2026-12-21 both ran with them on, the bindings' default,
+     which made MuJoCo's own time ~1.6x longer for Neurobot and so the ratio smaller). The episode is everything: host kinematics, f*, Gamma = J^T f* + Gamma_g, the plant's
      motor response, friction and sensing, the guard, the log;
   4. returns the medians and loop / physics (issue 13's target: <= 1.3), and the median wall of
      a two-step episode (`setup_s`: the run's fixed cost, the setup before and after its steps,
@@ -91,10 +93,11 @@ def physics_vs_loop(robot, plant_config=None, sim_s: float = 2.0, repeats: int =
         plant.reset(q0)
         d = plant.data[0]
         d.qfrc_applied[:] = 0.0  # no friction term left over from the loop
-        t0 = time.perf_counter()
-        replay(C.FN, m._address, d._address, d.ctrl.ctypes.data, d.qfrc_applied.ctypes.data, int(m.nu),
-               int(m.nv), act, gear, dof_adr, AT, tau, int(plant.substeps))
-        return time.perf_counter() - t0
+        with C.timers_off():  # as the loop's chunks run MuJoCo (`mujoco_c.timers_off`)
+            t0 = time.perf_counter()
+            replay(C.FN, m._address, d._address, d.ctrl.ctypes.data, d.qfrc_applied.ctypes.data, int(m.nu),
+                   int(m.nv), act, gear, dof_adr, AT, tau, int(plant.substeps))
+            return time.perf_counter() - t0
 
     def loop(duration=sim_s) -> float:
         ep = episode(duration)
