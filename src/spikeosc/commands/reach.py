@@ -88,7 +88,8 @@ def reach(
                                "profile's: probabilistic for Neurobot, quantized for layered arms)"),
     dt: float = typer.Option(None, help="neural time step (s); default the runtime's"),
     precision: str = typer.Option("exact", help="neuron step arithmetic: exact (bitwise the NEF kernels) "
-                                  "or fast (LIF: vectorized, polynomial exp/log; docs/precision.md)"),
+                                  "or fast (LIF: vectorized, polynomial exp/log; QIF: polynomial "
+                                  "crossing times; docs/precision.md)"),
     filter_tau: float = typer.Option(None, help="host spike filter time constant (s)"),
     latency: float = typer.Option(None, help="USB buffer latency (s)"),
     backend: str = typer.Option("spikeosc", help="network runner for --controller neural: spikeosc or nengo"),

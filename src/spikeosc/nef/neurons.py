@@ -96,8 +96,8 @@ class Feed:
 CURRENT = Feed("current")
 # the drive is a signed rate [Hz]; the encoder FPGA (`spikeosc.signal.encoding`) sends spikes to
 # the excitatory (u > 0) or inhibitory (u < 0) synapse. Drive rows: 0 u, 1-2 the two input
-# rates, 3-4 the step's input spike counts, 5-7 `qif_block`'s scratch
-ENCODER_SPIKES = Feed("encoder spikes", state=("phase_exc", "phase_inh"), rng=True, n_drive=8)
+# rates, 3-4 the step's input spike counts, 5-7 `qif_block`'s scratch (5-9 `qif_block_fast`'s)
+ENCODER_SPIKES = Feed("encoder spikes", state=("phase_exc", "phase_inh"), rng=True, n_drive=10)
 
 
 class NeuronModel:
@@ -623,40 +623,10 @@ def _qif_step_start(r, xo, xr, g_e, g_i, x0, e_e, e_i, dt):
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
-              tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t):
-    """The QIF pool update with the per-neuron step constants precomputed (for a fixed dt).
-
-    qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
-              tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t) -> n_special, the number of
-              special neurons
-      ae, ai   exp(-dt / tau_e), exp(-dt / tau_i)
-      je, ji   w_e (1 - ae) / dt, w_i (1 - ai) / dt: conductance jump per input spike
-      inv2tau  1 / (2 tau_m)
-      s_y, s_D, s_t   (N,) float64 scratch; on return s_y.view(np.int64)[:n_special] lists the
-                      special neurons in index order (`runtime_step` finds the spikes there)
-    Other arguments as in `qif_step`. `qif_step` and the tuning measurement both run this, so
-    tuning and runtime share the dynamics bit for bit.
-
-    The flow of tau dy/dt = (y^2 + 2D)/2 over time t is the Moebius map
-      y -> (y + 2D phi) / (1 - y phi),  phi = tan(sqrt(2D) h) / sqrt(2D),  h = t / (2 tau)
-    for either sign of D (tanh for D < 0). phi = hP(w)/Q(w) is the [7/6] Pade approximant of
-    tan, a function of w = 2D h^2 alone: no sqrt, no transcendental, relative error < 1.2e-6
-    for -9 < w < (pi/2)^2 (tests check it against tan/tanh). With it the map is
-    (yQ + 2D hP) / (Q - y hP), Q > 0 below the pole, so the spike test needs no division. A
-    spike is a pole (Q - y hP <= 0, or w past the first pole of tan) or reaching y_t; only then
-    is the exact crossing time computed.
-
-    Steps:
-      1. every neuron, branch-free so LLVM vectorizes it: the conductances decay and take the
-         step's input spikes; the Pade map advances the voltage. A "special" neuron -- one that
-         spikes, or sits so deep in inhibition (w <= -9) that the Pade form is not used -- keeps
-         its voltage and refractory time for step 3 and is marked in spiked;
-      2. the special neurons are listed in index order (a branch-free compaction: scanning for
-         them with a branch per neuron cost more than their whole exact redo);
-      3. each listed neuron is redone from the same start (`_qif_step_start`): the tanh form
-         deep in inhibition, else the exact crossing time, the reset and the refractory period.
-    """
+def _qif_pass_one(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, x_reset,
+                  x_th, dt, spiked, s_y):
+    """Steps 1 and 2 of `qif_block` (shared by `qif_block_fast`): the branch-free pass over every
+    neuron and the list of the special ones in s_y.view(np.int64)[:count]; returns count."""
     n = x.shape[0]
     special = 0
     for i in range(n):  # 1.
@@ -702,30 +672,212 @@ def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2t
     for i in range(n):
         listed[cnt] = i
         cnt += spiked[i] > 0.0
+    return cnt
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _qif_redo(i, x, ge, gi, refr, x0, e_e, e_i, inv2tau, tau_m, tau_ref, x_reset, x_th, dt,
+              spiked):
+    """Step 3 of `qif_block` for special neuron i (left untouched by step 1): the tanh form
+    deep in inhibition, else the exact crossing time, the reset and the refractory period."""
+    r = refr[i]
+    tr, t, b, D, y = _qif_step_start(r, x[i], x_reset[i], ge[i], gi[i], x0[i], e_e[i],
+                                     e_i[i], dt)
+    refr[i] = r - tr
+    yt = x_th[i] - b
+    h = t * inv2tau[i]
+    if 2.0 * D * h * h <= -9.0:
+        kk = math.sqrt(-2.0 * D)
+        hp = math.tanh(kk * h) / kk
+        num = y + 2.0 * D * hp
+        den = 1.0 - y * hp
+        if den > 0.0 and num < yt * den:
+            x[i] = num / den + b
+            spiked[i] = 0.0
+            return
+    t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
+    if t_hit > t:
+        t_hit = t
+    x[i] = x_reset[i]
+    left = tau_ref[i] - (t - t_hit)
+    refr[i] = left if left > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+              tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t):
+    """The QIF pool update with the per-neuron step constants precomputed (for a fixed dt).
+
+    qif_block(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+              tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t) -> n_special, the number of
+              special neurons
+      ae, ai   exp(-dt / tau_e), exp(-dt / tau_i)
+      je, ji   w_e (1 - ae) / dt, w_i (1 - ai) / dt: conductance jump per input spike
+      inv2tau  1 / (2 tau_m)
+      s_y, s_D, s_t   (N,) float64 scratch; on return s_y.view(np.int64)[:n_special] lists the
+                      special neurons in index order (`runtime_step` finds the spikes there)
+    Other arguments as in `qif_step`. `qif_step` and the tuning measurement both run this, so
+    tuning and runtime share the dynamics bit for bit.
+
+    The flow of tau dy/dt = (y^2 + 2D)/2 over time t is the Moebius map
+      y -> (y + 2D phi) / (1 - y phi),  phi = tan(sqrt(2D) h) / sqrt(2D),  h = t / (2 tau)
+    for either sign of D (tanh for D < 0). phi = hP(w)/Q(w) is the [7/6] Pade approximant of
+    tan, a function of w = 2D h^2 alone: no sqrt, no transcendental, relative error < 1.2e-6
+    for -9 < w < (pi/2)^2 (tests check it against tan/tanh). With it the map is
+    (yQ + 2D hP) / (Q - y hP), Q > 0 below the pole, so the spike test needs no division. A
+    spike is a pole (Q - y hP <= 0, or w past the first pole of tan) or reaching y_t; only then
+    is the exact crossing time computed.
+
+    Steps:
+      1. every neuron, branch-free so LLVM vectorizes it: the conductances decay and take the
+         step's input spikes; the Pade map advances the voltage. A "special" neuron -- one that
+         spikes, or sits so deep in inhibition (w <= -9) that the Pade form is not used -- keeps
+         its voltage and refractory time for step 3 and is marked in spiked;
+      2. the special neurons are listed in index order (a branch-free compaction: scanning for
+         them with a branch per neuron cost more than their whole exact redo);
+      3. each listed neuron is redone from the same start (`_qif_step_start`): the tanh form
+         deep in inhibition, else the exact crossing time, the reset and the refractory period.
+    """
+    cnt = _qif_pass_one(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau,
+                        x_reset, x_th, dt, spiked, s_y)
+    special = cnt
+    listed = s_y.view(np.int64)
     for k in range(cnt):  # 3.
+        _qif_redo(listed[k], x, ge, gi, refr, x0, e_e, e_i, inv2tau, tau_m, tau_ref, x_reset,
+                  x_th, dt, spiked)
+    return special
+
+
+# ------------------------------------------------------------------- the fast QIF step (precision "fast")
+_TAN_PI_8 = 0.41421356237309503  # tan(pi / 8) = sqrt(2) - 1
+_PI = 3.141592653589793
+_PI_4 = 0.7853981633974483
+_PI_2 = 1.5707963267948966
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _odd_series(w):
+    """F(w) = sum over n = 0..18 of (-w)^n / (2n + 1), so that atan(z) = z F(z^2) and
+    atanh(z) = z F(-z^2). For |w| <= tan(pi/8)^2 = 0.1716 the truncation is below
+    |w|^19 / 39 / (1 - |w|) < 8.9e-17 relative (of atan(z) / z >= 0.948, atanh(z) / z >= 1)."""
+    p = 1.0 / 37.0
+    p = -1.0 / 35.0 + w * p
+    p = 1.0 / 33.0 + w * p
+    p = -1.0 / 31.0 + w * p
+    p = 1.0 / 29.0 + w * p
+    p = -1.0 / 27.0 + w * p
+    p = 1.0 / 25.0 + w * p
+    p = -1.0 / 23.0 + w * p
+    p = 1.0 / 21.0 + w * p
+    p = -1.0 / 19.0 + w * p
+    p = 1.0 / 17.0 + w * p
+    p = -1.0 / 15.0 + w * p
+    p = 1.0 / 13.0 + w * p
+    p = -1.0 / 11.0 + w * p
+    p = 1.0 / 9.0 + w * p
+    p = -1.0 / 7.0 + w * p
+    p = 1.0 / 5.0 + w * p
+    p = -1.0 / 3.0 + w * p
+    p = 1.0 + w * p
+    return p
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _qif_time_fast(y, yt, D, w):
+    """`_qif_time_to_threshold(y, yt, D, tau) / (2 tau)` without libm (one sqrt, four divisions,
+    one polynomial, branch-free), and whether it applies (ok): else the caller takes the exact
+    one. w = 2 D h^2, the step's Pade argument, marks deep inhibition.
+
+    With s = 2D, a = sqrt(|s|), u = a (yt - y) and v = y yt + s, the two arctangents' (or
+    area tangents') difference is one:
+      D > 0:  atan(yt/a) - atan(y/a) = atan2(u, v), in (0, pi) since u > 0; reduced to
+              z = min(u, |v|) / max(u, |v|) in [0, 1], then z -> (z - 1) / (z + 1) above
+              tan(pi/8), so the series runs on |z| <= tan(pi/8): atan(z) = z F(z^2);
+      D < 0:  atanh(k/y) - atanh(k/yt) = atanh(u / v) (k = a; 0 < u < v when y > k), taken
+              as z F(-z^2) for z = u / v <= tan(pi/8) only;
+    T / (2 tau) = angle / a. Relative error: the series' < 8.9e-17 plus a few ulps of rounding.
+    Not ok (the caller's exact fallback): |D| <= 1e-12, yt <= y, and for D < 0 y <= k (no
+    crossing), u / v > tan(pi/8) (atanh near its pole) or w <= -9 (deep inhibition)."""
+    s = 2.0 * D
+    a = math.sqrt(abs(s))
+    du = yt - y
+    u = a * du
+    v = y * yt + s
+    av = abs(v)
+    swap = u > av
+    mn = av if swap else u
+    mx = u if swap else av
+    z = mn / mx
+    big = z > _TAN_PI_8
+    z = (z - 1.0) / (z + 1.0) if big else z
+    zh = u / v
+    pos = D > 0.0
+    za = z if pos else zh
+    zz = za * za
+    f = za * _odd_series(zz if pos else -zz)
+    at = f + _PI_4 if big else f
+    at = _PI_2 - at if swap else at
+    at = _PI - at if v < 0.0 else at
+    ang = at if pos else f
+    g = ang / a
+    ok = (du > 0.0) & ((D > 1e-12) | ((D < -1e-12) & (y > a) & (zh <= _TAN_PI_8) & (w > -9.0)))
+    return g, ok
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+def qif_block_fast(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+                   tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t, s_u, s_v):
+    """The runtime's fast QIF step (precision "fast"): `qif_block`'s arguments and result, plus
+    two more (N,) scratch rows s_u, s_v. Steps 1 and 2 are `qif_block`'s code (`_qif_pass_one`)
+    compiled with fused multiply-adds (fastmath "contract" only, as `lif_step_vec`: no
+    reassociation, so NaN and the selects keep their meaning); step 3's exact crossing time
+    (two libm atan and a sqrt per spike, a serial chain per neuron) becomes `_qif_time_fast`
+    on contiguous scratch, so LLVM vectorizes it:
+      3a. gather each listed neuron's start (y, yt, D, 2 D h^2) into s_t, s_u, s_D, s_v;
+      3b. one branch-free loop over the listed neurons: T / (2 tau_m), or -1 where
+          `_qif_time_fast` does not apply;
+      3c. scatter: the reset and the refractory period left after the crossing, as in
+          `_qif_redo`; the neurons 3b did not cover (deep inhibition, |D| <= 1e-12, D < 0 with
+          atanh's argument above tan(pi/8): none in the Neurobot network at the bench's
+          inputs, D < 0 spikes are ~1 % of all and all had it below 0.35) are listed in s_D;
+      3d. those are redone exactly (`_qif_redo`).
+    docs/precision.md states the bounds."""
+    cnt = _qif_pass_one(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau,
+                        x_reset, x_th, dt, spiked, s_y)
+    listed = s_y.view(np.int64)
+    for k in range(cnt):  # 3a.
         i = listed[k]
-        r = refr[i]
-        tr, t, b, D, y = _qif_step_start(r, x[i], x_reset[i], ge[i], gi[i], x0[i], e_e[i],
-                                         e_i[i], dt)
-        refr[i] = r - tr
-        yt = x_th[i] - b
+        tr, t, b, D, y = _qif_step_start(refr[i], x[i], x_reset[i], ge[i], gi[i], x0[i],
+                                         e_e[i], e_i[i], dt)
         h = t * inv2tau[i]
-        if 2.0 * D * h * h <= -9.0:
-            kk = math.sqrt(-2.0 * D)
-            hp = math.tanh(kk * h) / kk
-            num = y + 2.0 * D * hp
-            den = 1.0 - y * hp
-            if den > 0.0 and num < yt * den:
-                x[i] = num / den + b
-                spiked[i] = 0.0
-                continue
-        t_hit = _qif_time_to_threshold(y, yt, D, tau_m[i])
-        if t_hit > t:
-            t_hit = t
-        x[i] = x_reset[i]
+        s_t[k] = y
+        s_u[k] = x_th[i] - b
+        s_D[k] = D
+        s_v[k] = 2.0 * D * h * h
+    for k in range(cnt):  # 3b.
+        g, ok = _qif_time_fast(s_t[k], s_u[k], s_D[k], s_v[k])
+        s_t[k] = g if ok else -1.0
+    later = s_D.view(np.int64)
+    nf = 0
+    for k in range(cnt):  # 3c.
+        i = listed[k]
+        g = s_t[k]
+        if g < 0.0:
+            later[nf] = i
+            nf += 1
+            continue
+        r = refr[i]
+        tr = r if r < dt else dt
+        t = dt - tr
+        T = 2.0 * tau_m[i] * g
+        t_hit = T if T < t else t
         left = tau_ref[i] - (t - t_hit)
         refr[i] = left if left > 0.0 else 0.0
-    return special
+        x[i] = x_reset[i]
+    for k in range(nf):  # 3d.
+        _qif_redo(later[k], x, ge, gi, refr, x0, e_e, e_i, inv2tau, tau_m, tau_ref, x_reset,
+                  x_th, dt, spiked)
+    return cnt
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -968,6 +1120,7 @@ class NeurogridQIF(NeuronModel):
     KERNEL_PARAMS = ("x0", "w_e", "w_i", "tau_e", "tau_i", "tau_m", "tau_ref",
                      "e_e", "e_i", "x_reset", "x_th")
     FEED = ENCODER_SPIKES
+    PRECISIONS = ("exact", "fast")  # fast: `qif_block_fast`
     STEP_INPUTS = ("n_exc", "n_inh")  # `step(state, n_exc, n_inh, params, dt)`
     NENGO_TYPE = "NeurogridQIF"  # `spikeosc.interop.nengo_parts.NeurogridQIF`
     NENGO_STATE = {"x": "voltage", "ge": "g_exc", "gi": "g_inh", "refr": "refractory_time",
@@ -1082,9 +1235,15 @@ def runtime_step(kind, precision, S, D, P, rng, b, dt, input_mode, row, idx, lis
                                 list_spikes)
         return lif_step_fast(S[0, b], S[1, b], D[0, b], P[0], P[1], P[2], dt, row, idx)
     encode_step(D[1, b], D[2, b], S[4, b], S[5, b], rng[b], dt, input_mode, D[3, b], D[4, b])
-    special = qif_block(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b],
-                        P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
-                        P[10], P[11], dt, row, D[5, b], D[6, b], D[7, b])
+    if precision == 1:
+        special = qif_block_fast(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b],
+                                 P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
+                                 P[10], P[11], dt, row, D[5, b], D[6, b], D[7, b], D[8, b],
+                                 D[9, b])
+    else:
+        special = qif_block(S[0, b], S[1, b], S[2, b], S[3, b], D[3, b], D[4, b],
+                            P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
+                            P[10], P[11], dt, row, D[5, b], D[6, b], D[7, b])
     # Only special neurons can have spiked, and qif_block leaves them listed in index order
     # in D[5, b]: the spike list (index order, the decoder's draw order) is compacted from
     # those ~6 % of N, not from a second scan of all N (0.5 us of a 1280-neuron step).

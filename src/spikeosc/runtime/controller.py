@@ -141,9 +141,10 @@ class NeuralController:
     precision : "exact" | "fast", default "exact"
         the neuron step's arithmetic (docs/precision.md). "exact" is bitwise the NEF module's
         kernels (`lif_step`, `qif_step`), which tuning, tests and the pinned digests use; "fast"
-        (LIF only) is `spikeosc.nef.neurons.lif_step_vec`, a branch-free vectorized step with
+        is, for LIF, `spikeosc.nef.neurons.lif_step_vec`, a branch-free vectorized step with
         polynomial exp/log (spike times within ~1e-12 of exact; needs dt <= tau_rc / 8), 2-3x
-        faster per neuron. Exact stays the default: a bit-exact run reproduces across machines'
+        faster per neuron; for QIF, `qif_block_fast`: fused multiply-adds and a vectorized
+        polynomial crossing time in place of libm's atan (spike times within ~1e-15 s). Exact stays the default: a bit-exact run reproduces across machines'
         pins and the fast path's gain is a benchmark's, not a reach's (the loop is MuJoCo-bound).
     parallel : bool, default False
         numba threads over robots (prange). Opt-in: on this shared 2-core machine, with other

@@ -19,8 +19,8 @@ The neuron model is data too: ``neurons.kind`` selects the model's branch in
 `spikeosc.nef.neurons.hold_drive` / `runtime_step`, and ``S``, ``D``, ``P`` have the rows that
 model declares (`runtime_rows`, `FEED.n_drive`, `step_constants`), so one compiled kernel serves
 every model and caches to disk. ``neurons.precision`` picks the step's arithmetic: 0 exact
-(bitwise the NEF kernels), 1 fast (LIF's vectorized step and, for exact and quantized weights,
-the dense decoder; docs/precision.md). Per-neuron constants (encoders, drive gains, model
+(bitwise the NEF kernels), 1 fast (LIF's vectorized step, QIF's `qif_block_fast`, and, for
+exact and quantized weights, the dense decoder; docs/precision.md). Per-neuron constants (encoders, drive gains, model
 parameters) are shared by the B robots (one compiled file); per-robot state is (B, ...), batch
 first.
 
