@@ -288,10 +288,11 @@ def _neurobot_compiled(robot, neuron, cache, log):
     return src.compiled
 
 
-def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parallel=False):
+def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parallel=False,
+               precision="exact"):
     """Median wall time of R closed-loop runs of sim_s on the engine's compiled backend (one
     Numba call per run: MuJoCo, plant, host PD, network), B robots stepped together, on one
-    thread or (parallel) on Numba's threads."""
+    thread or (parallel) on Numba's threads; precision: the network's (docs/precision.md)."""
     from spikeosc import engine
     from spikeosc.control.osc import AnalyticalController, Gains, TaskPD
     from spikeosc.runtime import NeuralController
@@ -301,7 +302,7 @@ def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parall
     goal = x0 + np.array([0.04, -0.03, 0.05])
     target = lambda t: x0 + (goal - x0) * np.minimum(t, 0.5)[:, None] / 0.5  # noqa: E731
     ctrl = AnalyticalController(robot) if analytical else NeuralController(
-        compiled, batch=B, dt=neuron_dt, seed=0)
+        compiled, batch=B, dt=neuron_dt, seed=0, precision=precision)
     plant = Plant(robot, batch=B)
 
     def once(duration):
@@ -322,6 +323,10 @@ def _loop_case(robot, compiled, neuron_dt, B, sim_s, R, analytical=False, parall
 def _rss_mb():
     with open("/proc/self/statm") as fh:
         return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+# the threaded B = 100 closed-loop cases that also get a precision "fast" row
+FAST_LOOP_CASES = (("lif", 1e-3), ("qif", 5e-4))
 
 
 def bench_loop(quick, log, cache):
@@ -362,13 +367,17 @@ def bench_loop(quick, log, cache):
             log(f"  loop {neuron} dt={dt*1e3:g} ms B={B}: {r['us_per_robot_step']:.1f} us/robot-step")
             if B == 100 and numba.get_num_threads() > 1:
                 # the same robots on all of Numba's threads: robots in real time measured, not
-                # one core's count doubled
-                r = _loop_case(robot, comp[neuron], dt, B, sim, R, parallel=True)
-                rows.append({"loop": "engine (compiled, robots on threads)", "controller": f"neural {neuron}",
-                             "dt_ms": dt * 1e3, "threads": numba.get_num_threads(), **r,
-                             "B_real_time": r["robot_real_time_factor"]})
-                log(f"  loop {neuron} dt={dt*1e3:g} ms B={B} on {numba.get_num_threads()} threads: "
-                    f"{r['us_per_robot_step']:.1f} us/robot-step (wall)")
+                # one core's count doubled; both runtime precisions where the case has a fast
+                # step (QIF dt 0.5 ms, LIF dt 1 ms; docs/precision.md), exact first
+                for precision in ("exact", "fast") if (neuron, dt) in FAST_LOOP_CASES else ("exact",):
+                    r = _loop_case(robot, comp[neuron], dt, B, sim, R, parallel=True,
+                                   precision=precision)
+                    rows.append({"loop": "engine (compiled, robots on threads)",
+                                 "controller": f"neural {neuron}", "dt_ms": dt * 1e3,
+                                 "precision": precision, "threads": numba.get_num_threads(), **r,
+                                 "B_real_time": r["robot_real_time_factor"]})
+                    log(f"  loop {neuron} dt={dt*1e3:g} ms B={B} on {numba.get_num_threads()} threads, "
+                        f"precision {precision}: {r['us_per_robot_step']:.1f} us/robot-step (wall)")
     # issue 13: the analytical closed loop against MuJoCo alone replaying the loop's torques
     from spikeosc.engine.timing import physics_vs_loop
     pv = physics_vs_loop(robot, sim_s=1.0 if quick else 2.0, repeats=R)
@@ -516,13 +525,16 @@ def targets(res: dict) -> list[dict]:
         row("analytical closed loop time / MuJoCo alone (same plant, same torques)",
             pv[0]["physics_only_ratio"], "<= 1.3", lambda v: v <= 1.3)
     for controller, dt, goal in (("neural lif", 1.0, 150), ("neural qif", 0.5, 60)):
+        # rows from before the precision setting are exact
         threaded = [r for r in loop if r["loop"] == "engine (compiled, robots on threads)"
                     and r["controller"] == controller and r.get("B") == 100 and r.get("dt_ms") == dt]
         r = loop_row(controller, 100, dt)
         if threaded:  # measured with the robots on the threads (2 on the 2-core machine)
-            t = threaded[0]
-            row(f"Neurobots in real time on {t['threads']} threads, {controller[7:].upper()} (B = 100, "
-                f"dt {dt:g} ms; measured)", t["B_real_time"], f">= {goal}", lambda v, g=goal: v >= g)
+            for precision in ("exact", "fast"):  # each precision a row, as the network rows
+                for t in [t for t in threaded if t.get("precision", "exact") == precision][:1]:
+                    row(f"Neurobots in real time on {t['threads']} threads, {controller[7:].upper()} "
+                        f"(B = 100, dt {dt:g} ms, precision {precision}; measured)", t["B_real_time"],
+                        f">= {goal}", lambda v, g=goal: v >= g)
         elif r and r.get("B_real_time_1core"):
             row(f"Neurobots in real time on 2 cores, {controller[7:].upper()} (B = 100, dt {dt:g} ms; "
                 "2 x one core's)", 2 * r["B_real_time_1core"], f">= {goal}", lambda v, g=goal: v >= g)

@@ -116,6 +116,12 @@ def run_bench(run: Run, out: Path) -> dict:
 
 
 
+def _controller_label(r: dict) -> str:
+    """A loop row's controller, with its runtime precision when not exact (docs/precision.md)."""
+    p = r.get("precision", "exact")
+    return r["controller"] if p == "exact" else f"{r['controller']}, precision {p}"
+
+
 def bench_tables(res: dict) -> list[dict]:
     ts = []
     if "network" in res:
@@ -133,7 +139,7 @@ def bench_tables(res: dict) -> list[dict]:
                          note=f"medians of {res['network'].get('repeats')} repeats; load average "
                               f"{res['network']['load_avg'][0]:.1f}"))
     if "loop" in res:
-        rows = [[r["loop"], r["controller"], r.get("dt_ms", "-"), r.get("B", 1), r.get("us_per_robot_step", "-"),
+        rows = [[r["loop"], _controller_label(r), r.get("dt_ms", "-"), r.get("B", 1), r.get("us_per_robot_step", "-"),
                  r["real_time_factor"], r.get("robot_real_time_factor", r["real_time_factor"]),
                  r.get("B_real_time_1core", "-")] for r in res["loop"]["rows"]]
         ts.append(table("Benchmark 2: closed loop (MuJoCo plant + full signal path), B robots at once",
