@@ -257,8 +257,8 @@ def test_fast_qif_step_tracks_the_exact_step():
 def test_fast_qif_step_covers_the_rare_branches_exactly():
     """The states `_qif_time_fast` leaves to the exact redo (deep inhibition, D < 0 near the
     unstable point, refractory periods ending inside the step): one step of each, fast against
-    exact: the same spikes, and states within 1e-9 (the first pass's fused multiply-adds move
-    the conductances by ulps, the crossing times by < 1e-15 s)."""
+    exact: the same spikes, the same conductances and the same voltages (only a crossing time,
+    so a refractory period left, may differ, by < 1e-15 s)."""
     n, dt = 4000, 5e-4
     m, params, P, rng = _qif_pool(n, 3)
     x = rng.uniform(-1.0, 19.5, n)
@@ -275,7 +275,8 @@ def test_fast_qif_step_covers_the_rare_branches_exactly():
                                 *[np.zeros(n) for _ in range(4)])
     assert ca == cb and ca - sa.sum() > 50  # deep-inhibition neurons that did not spike
     assert np.array_equal(sa, sb) and sa.sum() > 50
-    assert np.abs(a - b).max() < 1e-9
+    assert np.array_equal(a[:3], b[:3]) and np.abs(a[3] - b[3]).max() < 1e-15
+
 
 
 @pytest.fixture(scope="module")
@@ -330,3 +331,22 @@ def test_fast_qif_precision_closed_loop_reach_matches_exact(neurobot_qif, neurob
     xe, xf = logs["exact"]["x"], logs["fast"]["x"]
     assert np.linalg.norm(xe[-1] - x0) > 0.02
     assert np.abs(xe - xf).max() < 1e-6
+
+
+def test_bench_targets_report_the_neurobots_rows_for_both_precisions():
+    """`spikeosc bench`'s targets: a Neurobots-in-real-time row per precision from the threaded
+    B = 100 loop rows (rows without a precision, from before it, count as exact)."""
+    from spikeosc.experiments.speed import targets
+
+    def loop_row(controller, dt_ms, B_rt, precision=None):
+        r = {"loop": "engine (compiled, robots on threads)", "controller": controller, "B": 100,
+             "dt_ms": dt_ms, "threads": 2, "B_real_time": B_rt, "real_time_factor": B_rt / 100}
+        return r if precision is None else {**r, "precision": precision}
+
+    rows = [loop_row("neural qif", 0.5, 49.0, "exact"), loop_row("neural qif", 0.5, 61.0, "fast"),
+            loop_row("neural lif", 1.0, 120.0)]
+    got = {t["what"]: (t["value"], t["met"]) for t in targets({"loop": {"rows": rows}})}
+    assert got == {
+        "Neurobots in real time on 2 threads, LIF (B = 100, dt 1 ms, precision exact; measured)": (120.0, False),
+        "Neurobots in real time on 2 threads, QIF (B = 100, dt 0.5 ms, precision exact; measured)": (49.0, False),
+        "Neurobots in real time on 2 threads, QIF (B = 100, dt 0.5 ms, precision fast; measured)": (61.0, True)}

@@ -824,26 +824,10 @@ def _qif_time_fast(y, yt, D, w):
     return g, ok
 
 
-@njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-def qif_block_fast(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
-                   tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t, s_u, s_v):
-    """The runtime's fast QIF step (precision "fast"): `qif_block`'s arguments and result, plus
-    two more (N,) scratch rows s_u, s_v. Steps 1 and 2 are `qif_block`'s code (`_qif_pass_one`)
-    compiled with fused multiply-adds (fastmath "contract" only, as `lif_step_vec`: no
-    reassociation, so NaN and the selects keep their meaning); step 3's exact crossing time
-    (two libm atan and a sqrt per spike, a serial chain per neuron) becomes `_qif_time_fast`
-    on contiguous scratch, so LLVM vectorizes it:
-      3a. gather each listed neuron's start (y, yt, D, 2 D h^2) into s_t, s_u, s_D, s_v;
-      3b. one branch-free loop over the listed neurons: T / (2 tau_m), or -1 where
-          `_qif_time_fast` does not apply;
-      3c. scatter: the reset and the refractory period left after the crossing, as in
-          `_qif_redo`; the neurons 3b did not cover (deep inhibition, |D| <= 1e-12, D < 0 with
-          atanh's argument above tan(pi/8): none in the Neurobot network at the bench's
-          inputs, D < 0 spikes are ~1 % of all and all had it below 0.35) are listed in s_D;
-      3d. those are redone exactly (`_qif_redo`).
-    docs/precision.md states the bounds."""
-    cnt = _qif_pass_one(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau,
-                        x_reset, x_th, dt, spiked, s_y)
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _qif_fast_redo(cnt, x, ge, gi, refr, x0, e_e, e_i, inv2tau, tau_m, tau_ref, x_reset, x_th,
+                   dt, spiked, s_y, s_D, s_t, s_u, s_v):
+    """Step 3 of `qif_block_fast` on the cnt special neurons listed in s_y (see there)."""
     listed = s_y.view(np.int64)
     for k in range(cnt):  # 3a.
         i = listed[k]
@@ -877,6 +861,29 @@ def qif_block_fast(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, 
     for k in range(nf):  # 3d.
         _qif_redo(later[k], x, ge, gi, refr, x0, e_e, e_i, inv2tau, tau_m, tau_ref, x_reset,
                   x_th, dt, spiked)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def qif_block_fast(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau, tau_m,
+                   tau_ref, x_reset, x_th, dt, spiked, s_y, s_D, s_t, s_u, s_v):
+    """The runtime's fast QIF step (precision "fast"): `qif_block`'s arguments and result, plus
+    two more (N,) scratch rows s_u, s_v. Steps 1 and 2 are `qif_block`'s code (`_qif_pass_one`,
+    the same bits); step 3's exact crossing time (two libm atan and a sqrt per spike, a serial
+    chain per neuron) becomes `_qif_time_fast` on contiguous scratch, so LLVM vectorizes it:
+      3a. gather each listed neuron's start (y, yt, D, 2 D h^2) into s_t, s_u, s_D, s_v;
+      3b. one branch-free loop over the listed neurons: T / (2 tau_m), or -1 where
+          `_qif_time_fast` does not apply;
+      3c. scatter: the reset and the refractory period left after the crossing, as in
+          `_qif_redo`; the neurons 3b did not cover (deep inhibition, |D| <= 1e-12, D < 0 with
+          atanh's argument above tan(pi/8): none in the Neurobot network at the bench's
+          inputs, D < 0 spikes are ~1 % of all and all had it below 0.35) are listed in s_D;
+      3d. those are redone exactly (`_qif_redo`).
+    So a spike's crossing time is all that differs from `qif_block`; docs/precision.md states
+    the bounds. Not inlined: one compiled body for the runtime's kernels and the tests."""
+    cnt = _qif_pass_one(x, ge, gi, refr, n_exc, n_inh, ae, je, ai, ji, x0, e_e, e_i, inv2tau,
+                        x_reset, x_th, dt, spiked, s_y)
+    _qif_fast_redo(cnt, x, ge, gi, refr, x0, e_e, e_i, inv2tau, tau_m, tau_ref, x_reset, x_th,
+                   dt, spiked, s_y, s_D, s_t, s_u, s_v)
     return cnt
 
 
