@@ -88,7 +88,8 @@ def main() -> None:
         what = "one thread" if not parallel else f"robots on {numba.get_num_threads()} threads"
         # robots in real time = B * sim_s / wall = 1000 / (us per robot-step)
         print(f"closed loop, {what}, us per robot-step (wall): exact {me:.2f} ({1e3 / me:.1f} robots "
-              f"in real time), fast {mf:.2f} ({1e3 / mf:.1f}), x {mf / me:.3f}; runs exact "
+              f"in real time), fast {mf:.2f} ({1e3 / mf:.1f}), x {mf / me:.3f}; fastest runs "
+              f"{min(res['exact']):.2f} / {min(res['fast']):.2f}; runs exact "
               f"{np.round(res['exact'], 1)}, fast {np.round(res['fast'], 1)}")
     print("load averages seen:", " ".join(f"{x:.2f}" for x in loads))
 
