@@ -36,7 +36,8 @@ def _tables(res) -> list[Table]:
                   "robots x real time", "robots in real time / core", "RSS MB / robot"):
             t.add_column(c, justify="right")
         for r in res["loop"]["rows"]:
-            label = r["controller"] + (f", precision {r['precision']}" if r.get("precision", "exact") != "exact" else "")
+            p = r.get("precision", "exact")
+            label = r["controller"] + (f", precision {p}" if p != "exact" else "")
             t.add_row(r["loop"], label, f"{r.get('dt_ms', ''):}" if "dt_ms" in r else "",
                       str(r.get("B", 1)), f"{r['us_per_robot_step']:.1f}" if "us_per_robot_step" in r else "",
                       f"{r['real_time_factor']:.0f}", f"{r.get('robot_real_time_factor', r['real_time_factor']):.0f}",

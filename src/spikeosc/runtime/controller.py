@@ -143,9 +143,10 @@ class NeuralController:
         kernels (`lif_step`, `qif_step`), which tuning, tests and the pinned digests use; "fast"
         is, for LIF, `spikeosc.nef.neurons.lif_step_vec`, a branch-free vectorized step with
         polynomial exp/log (spike times within ~1e-12 of exact; needs dt <= tau_rc / 8), 2-3x
-        faster per neuron; for QIF, `qif_block_fast`: fused multiply-adds and a vectorized
-        polynomial crossing time in place of libm's atan (spike times within ~1e-15 s). Exact stays the default: a bit-exact run reproduces across machines'
-        pins and the fast path's gain is a benchmark's, not a reach's (the loop is MuJoCo-bound).
+        faster per neuron; for QIF, `qif_block_fast`: exact's first pass and a vectorized
+        series for the spikes' crossing times in place of libm's atan (within ~1e-15 s).
+        Exact stays the default: a bit-exact run reproduces across machines' pins and the
+        fast path's gain is a benchmark's, not a reach's (the loop is MuJoCo-bound).
     parallel : bool, default False
         numba threads over robots (prange). Opt-in: on this shared 2-core machine, with other
         jobs holding the cores, threads made B = 100 2-5x slower than one thread; on idle cores

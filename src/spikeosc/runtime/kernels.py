@@ -20,9 +20,9 @@ The neuron model is data too: ``neurons.kind`` selects the model's branch in
 model declares (`runtime_rows`, `FEED.n_drive`, `step_constants`), so one compiled kernel serves
 every model and caches to disk. ``neurons.precision`` picks the step's arithmetic: 0 exact
 (bitwise the NEF kernels), 1 fast (LIF's vectorized step, QIF's `qif_block_fast`, and, for
-exact and quantized weights, the dense decoder; docs/precision.md). Per-neuron constants (encoders, drive gains, model
-parameters) are shared by the B robots (one compiled file); per-robot state is (B, ...), batch
-first.
+exact and quantized weights, the dense decoder; docs/precision.md). Per-neuron constants
+(encoders, drive gains, model parameters) are shared by the B robots (one compiled file);
+per-robot state is (B, ...), batch first.
 
 Per robot and control period:
   1. scale the pool inputs to [-1, 1]; a NaN keeps the last valid scaled value (the pool centre
