@@ -37,6 +37,12 @@ class PlantLink:
         self._open = False
 
     def __enter__(self) -> "PlantLink":
+        # One step at the start, then the reset (which restores every part of the plant's state):
+        # the first step loads the plant's compiled functions (0.1-0.6 s on a 2-core machine),
+        # which must not land in the first cycle of a paced link (the driver then ran hundreds of
+        # late cycles back to back to catch up).
+        self.plant.reset(self.q_start)
+        self.plant.step(np.zeros((1, self.n)))
         meas = self.plant.reset(self.q_start)
         self._store(meas)
         self._open = True
