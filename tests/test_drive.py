@@ -52,12 +52,25 @@ def test_plant_link_reaches_and_writes_outputs(tmp_path):
 
 
 def test_paced_link_runs_on_the_wall_clock(tmp_path):
+    """The paced link's contract: state k comes no earlier than k control periods after the
+    first, and a driver that falls behind gets the late states at once (so it catches up). The
+    per-cycle periods are the log's; their median is ~1 ms on an idle machine, but one stall of
+    the process (another job on the core) is followed by back-to-back cycles, so the test checks
+    the schedule itself, which holds under any load."""
     opts = DriveOptions(link="paced", reaches=1, reach_time=0.5, hold_time=0.2, stale_ms=500)
     doc = run_session(opts, tmp_path)
     m = doc["metrics"]
     assert m["stopped_by"] is None
     assert m["wall_time_s"] >= 0.69  # 700 cycles of 1 ms cannot finish sooner
-    assert 0.8 < m["cycle_period_ms"]["p50"] < 1.5
+    period = np.load(tmp_path / "log.npz")["period_ms"]
+    since_first = np.cumsum(np.nan_to_num(period))  # ms from the first state to state k
+    k = np.arange(len(period))
+    # never ahead of the wall clock: state k is due k periods after the link opened, and the
+    # driver's first read comes a few ms after that (its setup: the host model's MjData, the
+    # log), which the first cycles make up
+    assert np.all(since_first >= k * 1.0 - 10.0)
+    assert since_first[-1] < 1.5 * len(period)  # and not left behind: it keeps up
+    assert m["cycle_period_ms"]["max"] < 500  # no state older than the stale limit
 
 
 def test_plant_nan_in_state_stops_and_keeps_the_log(tmp_path):

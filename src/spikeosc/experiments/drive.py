@@ -36,6 +36,7 @@ flag and the profile's domain, so a start posture with another domain builds ano
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from contextlib import ExitStack
@@ -443,6 +444,7 @@ def run_session(opts: DriveOptions, out: Path, say: Callable[[str], None] = lamb
             link = FaultyLink(link, fault, server.pid if server is not None else None)
         say(f"driving: {opts.task}, {opts.reaches} x ({opts.reach_time:g} s + {opts.hold_time:g} s), "
             f"{opts.controller} controller, link {opts.link}")
+        gc.collect()  # now, not in a cycle (`links.drive.drive` pauses collection in its loop)
         t0 = time.perf_counter()
         try:
             link.__enter__()

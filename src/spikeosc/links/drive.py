@@ -43,6 +43,7 @@ separately as `compute_over_budget`.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -303,6 +304,12 @@ def drive(
     t0_robot = None
     stop: Stop | None = None
     perf = time.perf_counter
+    # No garbage collection inside the cycles: in a long-lived process (a test session, a
+    # notebook) one full collection walks every tracked object and can stall a cycle for tens of
+    # milliseconds, after which a paced link hands the late states over back to back. The loop
+    # makes no reference cycles; the caller collects before opening the link (`run_session`).
+    gc_was_on = gc.isenabled()
+    gc.disable()
     try:
         while True:
             try:
@@ -393,6 +400,8 @@ def drive(
     except Exception as exc:  # anything else in the loop is still a clean stop
         stop = Stop("controller_error", f"unexpected error in the control loop: {one_line(exc)}")
     finally:
+        if gc_was_on:
+            gc.enable()
         link.stop(None if stop is None else stop.reason)
     out = {key: v[:k] for key, v in log.items()}
     counters = {"force_clipped_axes": int(clipped), "rate_limited_cycles": int(rate_limited)}
