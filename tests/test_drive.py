@@ -278,8 +278,11 @@ def test_franka_sim_faults_stop_cleanly(tmp_path, fault, stale_ms, stopped_by):
     doc = _metrics(tmp_path)
     assert doc["metrics"]["stopped_by"] == stopped_by
     cycles = doc["metrics"]["cycles"]
-    # the pause is sent by a separate process, so it may land a few cycles after cycle 400
-    assert cycles == 400 or (fault.startswith("pause") and 400 <= cycles <= 420), cycles
+    # the pause is sent by a separate process, so it may land a few cycles after cycle 400; a
+    # SIGKILL lands asynchronously, and a state the server sent before it died may still be
+    # read (seen once: 401 cycles)
+    late = 20 if fault.startswith("pause") else 2 if fault.startswith("kill") else 0
+    assert 400 <= cycles <= 400 + late, cycles
     assert np.load(tmp_path / "log.npz")["q"].shape == (cycles, 7)
     if fault.startswith("kill"):
         assert doc["metrics"]["finish"].startswith("motion_finished failed")
