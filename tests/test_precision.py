@@ -70,21 +70,8 @@ def test_fast_precision_matches_exact_on_the_neurobot_lif_network(neurobot_lif, 
     """A real NEF build (Neurobot, 5 x 64 LIF), 2 s of random-walk inputs at dt 1 ms: per-neuron
     spike counts within 1 of the exact path's (docs/precision.md's bound) and the decoded torques
     within 1e-3 of their RMS (exact decode: the dense sum's rounding, ~1e-16 when no spike moved)."""
-    ce = NeuralController(neurobot_lif, dt=1e-3, decode=decode, seed=3, precision="exact", record=True)
-    cf = NeuralController(neurobot_lif, dt=1e-3, decode=decode, seed=3, precision="fast", record=True)
-    rng = np.random.default_rng(0)
-    q, f = np.zeros((1, 3)), np.zeros((1, 3))
-    te, tf = [], []
-    ne, nf = np.zeros(ce.n_neurons), np.zeros(cf.n_neurons)
-    for _ in range(2000):
-        q = np.clip(q + rng.normal(0, 0.01, q.shape), -0.5, 0.5)
-        f = np.clip(f + rng.normal(0, 0.2, f.shape), -5, 5)
-        te.append(ce(q, f))
-        tf.append(cf(q, f))
-        ne += ce.last_spikes()[0].sum(axis=0)
-        nf += cf.last_spikes()[0].sum(axis=0)
-    te, tf = np.concatenate(te), np.concatenate(tf)
-    assert ne.sum() > 10 * ce.n_neurons  # > 5 Hz per neuron over the 2 s
+    ne, nf, te, tf, n = _open_loop_exact_and_fast(neurobot_lif, 1e-3, decode)
+    assert ne.sum() > 10 * n  # > 5 Hz per neuron over the 2 s
     assert np.abs(ne - nf).max() <= 1
     rms = np.sqrt(np.mean(te ** 2))
     assert rms > 0.05
@@ -94,20 +81,7 @@ def test_fast_precision_matches_exact_on_the_neurobot_lif_network(neurobot_lif, 
 def test_fast_precision_closed_loop_reach_matches_exact(neurobot_lif, neurobot):
     """The engine's compiled backend with the fast step: a 1 s Neurobot reach with the LIF network
     ends where the exact one does (end-effector paths within 1e-6 m)."""
-    from spikeosc import engine
-    from spikeosc.control.osc import Gains, TaskPD
-    from spikeosc.sim.plant import Plant
-
-    x0 = neurobot.fk(np.zeros(3))
-    goal = x0 + np.array([0.04, -0.03, 0.05])
-    logs = {}
-    for precision in ("exact", "fast"):
-        ctrl = NeuralController(neurobot_lif, dt=1e-3, seed=0, precision=precision)
-        ep = engine.Episode(Plant(neurobot), ctrl, TaskPD(Gains()), 1.0, np.zeros(3),
-                            target=lambda t: x0 + (goal - x0) * np.minimum(t, 0.5)[:, None] / 0.5)
-        logs[precision] = engine.run(ep, backend="compiled")
-        assert str(logs[precision]["backend"]) == "compiled"
-    xe, xf = logs["exact"]["x"], logs["fast"]["x"]
+    x0, xe, xf = _reach_exact_and_fast(neurobot_lif, neurobot, 1e-3)
     assert np.linalg.norm(xe[-1] - x0) > 0.02  # it moved
     assert np.abs(xe - xf).max() < 1e-6
 
@@ -290,22 +264,8 @@ def neurobot_qif():
 def test_fast_precision_matches_exact_on_the_neurobot_qif_network(neurobot_qif, decode):
     """A real NEF build (Neurobot, 5 x 64 QIF), 2 s of random-walk inputs at dt 0.5 ms: per-neuron
     spike counts within 1 of the exact path's and the decoded torques within 1e-3 of their RMS."""
-    kw = dict(dt=5e-4, decode=decode, seed=3, record=True)
-    ce = NeuralController(neurobot_qif, precision="exact", **kw)
-    cf = NeuralController(neurobot_qif, precision="fast", **kw)
-    rng = np.random.default_rng(0)
-    q, f = np.zeros((1, 3)), np.zeros((1, 3))
-    te, tf = [], []
-    ne, nf = np.zeros(ce.n_neurons), np.zeros(cf.n_neurons)
-    for _ in range(2000):
-        q = np.clip(q + rng.normal(0, 0.01, q.shape), -0.5, 0.5)
-        f = np.clip(f + rng.normal(0, 0.2, f.shape), -5, 5)
-        te.append(ce(q, f))
-        tf.append(cf(q, f))
-        ne += ce.last_spikes()[0].sum(axis=0)
-        nf += cf.last_spikes()[0].sum(axis=0)
-    te, tf = np.concatenate(te), np.concatenate(tf)
-    assert ne.sum() > 10 * ce.n_neurons
+    ne, nf, te, tf, n = _open_loop_exact_and_fast(neurobot_qif, 5e-4, decode)
+    assert ne.sum() > 10 * n
     assert np.abs(ne - nf).max() <= 1
     rms = np.sqrt(np.mean(te ** 2))
     assert rms > 0.05
@@ -315,20 +275,7 @@ def test_fast_precision_matches_exact_on_the_neurobot_qif_network(neurobot_qif, 
 def test_fast_qif_precision_closed_loop_reach_matches_exact(neurobot_qif, neurobot):
     """The engine's compiled backend with the fast QIF step: a 1 s Neurobot reach ends where the
     exact one does (end-effector paths within 1e-6 m)."""
-    from spikeosc import engine
-    from spikeosc.control.osc import Gains, TaskPD
-    from spikeosc.sim.plant import Plant
-
-    x0 = neurobot.fk(np.zeros(3))
-    goal = x0 + np.array([0.04, -0.03, 0.05])
-    logs = {}
-    for precision in ("exact", "fast"):
-        ctrl = NeuralController(neurobot_qif, dt=5e-4, seed=0, precision=precision)
-        ep = engine.Episode(Plant(neurobot), ctrl, TaskPD(Gains()), 1.0, np.zeros(3),
-                            target=lambda t: x0 + (goal - x0) * np.minimum(t, 0.5)[:, None] / 0.5)
-        logs[precision] = engine.run(ep, backend="compiled")
-        assert str(logs[precision]["backend"]) == "compiled"
-    xe, xf = logs["exact"]["x"], logs["fast"]["x"]
+    x0, xe, xf = _reach_exact_and_fast(neurobot_qif, neurobot, 5e-4)
     assert np.linalg.norm(xe[-1] - x0) > 0.02
     assert np.abs(xe - xf).max() < 1e-6
 
@@ -350,3 +297,41 @@ def test_bench_targets_report_the_neurobots_rows_for_both_precisions():
         "Neurobots in real time on 2 threads, LIF (B = 100, dt 1 ms, precision exact; measured)": (120.0, False),
         "Neurobots in real time on 2 threads, QIF (B = 100, dt 0.5 ms, precision exact; measured)": (49.0, False),
         "Neurobots in real time on 2 threads, QIF (B = 100, dt 0.5 ms, precision fast; measured)": (61.0, True)}
+
+
+def _open_loop_exact_and_fast(compiled, dt, decode):
+    """The network at both precisions, 2000 control periods of the same random-walk (q, f):
+    (spike counts per neuron exact, fast; torques exact, fast; neurons)."""
+    kw = dict(dt=dt, decode=decode, seed=3, record=True)
+    ce = NeuralController(compiled, precision="exact", **kw)
+    cf = NeuralController(compiled, precision="fast", **kw)
+    rng = np.random.default_rng(0)
+    q, f = np.zeros((1, 3)), np.zeros((1, 3))
+    te, tf = [], []
+    ne, nf = np.zeros(ce.n_neurons), np.zeros(cf.n_neurons)
+    for _ in range(2000):
+        q = np.clip(q + rng.normal(0, 0.01, q.shape), -0.5, 0.5)
+        f = np.clip(f + rng.normal(0, 0.2, f.shape), -5, 5)
+        te.append(ce(q, f))
+        tf.append(cf(q, f))
+        ne += ce.last_spikes()[0].sum(axis=0)
+        nf += cf.last_spikes()[0].sum(axis=0)
+    return ne, nf, np.concatenate(te), np.concatenate(tf), ce.n_neurons
+
+
+def _reach_exact_and_fast(compiled, robot, dt):
+    """A 1 s reach on the engine's compiled backend at both precisions: (x0, paths exact, fast)."""
+    from spikeosc import engine
+    from spikeosc.control.osc import Gains, TaskPD
+    from spikeosc.sim.plant import Plant
+
+    x0 = robot.fk(np.zeros(3))
+    goal = x0 + np.array([0.04, -0.03, 0.05])
+    logs = {}
+    for precision in ("exact", "fast"):
+        ctrl = NeuralController(compiled, dt=dt, seed=0, precision=precision)
+        ep = engine.Episode(Plant(robot), ctrl, TaskPD(Gains()), 1.0, np.zeros(3),
+                            target=lambda t: x0 + (goal - x0) * np.minimum(t, 0.5)[:, None] / 0.5)
+        logs[precision] = engine.run(ep, backend="compiled")
+        assert str(logs[precision]["backend"]) == "compiled"
+    return x0, logs["exact"]["x"], logs["fast"]["x"]
